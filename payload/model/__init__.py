@@ -1,0 +1,1 @@
+"""Model runtime: .tflite reader, numpy Edge TPU op emulator, executor and inference backends."""
