@@ -38,6 +38,7 @@ class PerceptionConfig:
     theta_danger: float = -1.0  # P(danger) >= theta_danger counts as danger; < 0: 1 - theta_safe
     e1: bool = True  # box blur of the unsafe mask
     e1_kernel: int = 15
+    e1_threshold: float = 0.1  # E1 rejects a pixel when more than this fraction of its box is unsafe
     e2: bool = True  # temporal history of unsafe classifications
     e2_history: int = 5
     square: float = 0.25  # central square side: fraction of the shorter side if <= 1, else pixels

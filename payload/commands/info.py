@@ -1,0 +1,36 @@
+"""`payload info MODEL.tflite [--json]`: tensors, ops, parameters, MACs and the Edge TPU report."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from payload.errors import ModelError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "info",
+        help="describe a .tflite model (tensors, ops, MACs, Edge TPU compatibility)",
+        description="Describe a .tflite model: inputs/outputs with quantization, op counts and versions, "
+        "parameter bytes, MACs per frame and the expected Edge TPU mapping.",
+    )
+    p.add_argument("model", type=Path, help="the .tflite file")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    from payload.model.reader import load_model
+    from payload.model.summary import format_text, summarize
+
+    path: Path = args.model
+    if not path.is_file():
+        raise ModelError(f"model {path}: no such file")
+    summary = summarize(load_model(path, validate=False))  # describe even what numpy can't run
+    if args.json:
+        print(json.dumps({"model": str(path), **summary.to_dict()}, indent=2))
+    else:
+        print(format_text(summary, str(path)))
+    return 0

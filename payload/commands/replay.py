@@ -1,0 +1,346 @@
+"""`payload replay [VIDEO]`: the landing-site pipeline on a recorded video, as the service runs it.
+
+Deterministic by default (every frame, in order); `--realtime` paces frames at the video's fps
+and drops the ones inference is too slow for (newest frame wins), counting them. Decode,
+inference and post-processing run overlapped (`payload.perception.runner`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+
+from payload import paths
+from payload.config import Config, load_config, parse_override
+from payload.errors import InputError, ModelError
+from payload.model.backend import Backend, InferenceResult
+from payload.model.metadata import ModelMetadata, load_metadata
+from payload.perception.pipeline import FrameDecision, Perception
+from payload.perception.report import frame_record, percentiles
+from payload.perception.runner import FrameItem, run_video
+from payload.perception.video import VideoReader
+
+BACKENDS = ("auto", "edgetpu", "litert", "numpy")
+
+
+def add_model_options(p: argparse.ArgumentParser) -> None:
+    """--model/--backend/--threads and the generic --config/--set (shared with `payload validate`)."""
+    p.add_argument(
+        "--model", metavar="TFLITE", help="model file (default: the bundled models/landing_unet.tflite)"
+    )
+    p.add_argument(
+        "--backend", choices=BACKENDS, help="inference backend (default: config model.backend, auto)"
+    )
+    p.add_argument(
+        "--threads", type=int, metavar="N", help="CPU threads for litert (default: config model.threads)"
+    )
+    p.add_argument("--config", metavar="TOML", help="configuration file (see `payload config --default`)")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override one configuration key (repeatable), e.g. --set perception.e1_kernel=11",
+    )
+
+
+def add_perception_options(p: argparse.ArgumentParser) -> None:
+    """Thresholds, E1/E2 switches and the central square."""
+    p.add_argument(
+        "--theta-safe", type=float, metavar="θs", help="safety threshold (default: model metadata)"
+    )
+    p.add_argument("--theta-danger", type=float, metavar="θd", help="danger threshold (default: 1 - θs)")
+    p.add_argument("--no-e1", action="store_true", help="disable the E1 box blur")
+    p.add_argument("--no-e2", action="store_true", help="disable the E2 temporal history")
+    p.add_argument(
+        "--square",
+        type=float,
+        metavar="SIDE",
+        help="central square side: fraction of the shorter side if <= 1, else source pixels",
+    )
+
+
+def config_from_args(args: argparse.Namespace) -> Config:
+    """Defaults < --config file < --set overrides < dedicated flags."""
+    overrides: list[tuple[str, Any]] = [parse_override(s) for s in getattr(args, "set", [])]
+    flag_keys = {
+        "model": "model.path",
+        "backend": "model.backend",
+        "threads": "model.threads",
+        "theta_safe": "perception.theta_safe",
+        "theta_danger": "perception.theta_danger",
+        "square": "perception.square",
+    }
+    for attr, key in flag_keys.items():
+        value = getattr(args, attr, None)
+        if value is not None:
+            overrides.append((key, value))
+    if getattr(args, "no_e1", False):
+        overrides.append(("perception.e1", False))
+    if getattr(args, "no_e2", False):
+        overrides.append(("perception.e2", False))
+    return load_config(getattr(args, "config", None), overrides)
+
+
+def model_path(cfg: Config) -> Path:
+    """The configured model, or the bundled default (with a clear error if it is missing)."""
+    if cfg.model.path:
+        return Path(cfg.model.path)
+    path = paths.default_model()
+    if not path.is_file():
+        raise ModelError(f"the bundled model {path} is missing; pass --model MODEL.tflite")
+    return path
+
+
+def open_model(cfg: Config) -> tuple[Backend, ModelMetadata, Path]:
+    """(backend, metadata, path) of the configured model."""
+    from payload.model.backends import open_backend
+
+    path = model_path(cfg)
+    if not path.is_file():
+        raise ModelError(f"model {path}: no such file")
+    try:
+        backend = open_backend(path, cfg.model.backend, cfg.model.threads, cfg.model.edgetpu_device)
+    except ModelError as exc:
+        if str(path.name) in str(exc):
+            raise
+        raise ModelError(f"model {path}: {exc}") from None
+    try:
+        meta = load_metadata(path)
+    except ModelError:
+        backend.close()
+        raise
+    return backend, meta, path
+
+
+def default_video() -> Path:
+    path = paths.sample_video()
+    if not path.is_file():
+        raise InputError(f"the bundled sample video {path} is missing; pass a VIDEO file")
+    return path
+
+
+class Progress:
+    """A one-line progress bar with frames/s on stderr, only when stderr is a terminal."""
+
+    def __init__(self, total: int, label: str = "", enabled: bool | None = None) -> None:
+        self.total = total
+        self.label = label
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self._t0 = time.perf_counter()
+        self._last = 0.0
+        self.done = 0
+
+    def update(self, done: int) -> None:
+        self.done = done
+        now = time.perf_counter()
+        if not self.enabled or now - self._last < 0.1:
+            return
+        self._last = now
+        fps = done / (now - self._t0) if now > self._t0 else 0.0
+        if self.total > 0:
+            frac = min(1.0, done / self.total)
+            bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
+            text = f"\r{self.label}[{bar}] {done}/{self.total} frames {fps:5.1f} frames/s"
+        else:
+            text = f"\r{self.label}{done} frames {fps:5.1f} frames/s"
+        sys.stderr.write(text)
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self._last = 0.0
+            self.update(self.done)
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def open_writer(path: Path, fps: float, width: int, height: int) -> cv2.VideoWriter:
+    """An annotated-video writer (mp4v for .mp4, MJPG for .avi/.mkv)."""
+    fourcc = cv2.VideoWriter_fourcc(*("mp4v" if path.suffix.lower() in (".mp4", ".m4v", ".mov") else "MJPG"))
+    if path.parent and not path.parent.exists():
+        raise InputError(f"--out {path}: folder {path.parent} does not exist")
+    writer = cv2.VideoWriter(str(path), fourcc, fps or 10.0, (width, height))
+    if not writer.isOpened():
+        raise InputError(f"--out {path}: cannot write a video there (try a .mp4 or .avi name)")
+    return writer
+
+
+def settings_summary(perception: Perception) -> dict[str, Any]:
+    s = perception.settings
+    return {
+        "theta_safe": s.theta_safe,
+        "theta_danger": s.theta_danger,
+        "e1": s.e1,
+        "e1_kernel": s.e1_kernel,
+        "e1_threshold": s.e1_threshold,
+        "e2": s.e2,
+        "e2_history": s.e2_history,
+        "square": s.square,
+        "min_clearance_px": perception.cfg.min_clearance_px,
+    }
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "replay",
+        help="run the landing-site pipeline on a recorded video",
+        description="Run the landing-site pipeline on a video (default: the bundled sample and model) and "
+        "report the central site's safety prediction, the landing pixel and per-stage timings.",
+    )
+    p.add_argument("video", nargs="?", help="video file (default: the bundled sample)")
+    add_model_options(p)
+    add_perception_options(p)
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="pace frames at the video's fps and drop what inference cannot keep up with",
+    )
+    p.add_argument("--out", metavar="VIDEO", help="write the annotated video (.mp4 or .avi)")
+    p.add_argument("--report", metavar="JSON", help="write the per-frame report and summary as JSON")
+    p.add_argument("--max-frames", type=int, metavar="N", help="stop after the first N frames of the video")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    cfg = config_from_args(args)
+    video = Path(args.video) if args.video else default_video()
+    if args.max_frames is not None and args.max_frames < 1:
+        raise InputError("--max-frames must be >= 1")
+    with VideoReader(video) as reader:
+        backend, meta, mpath = open_model(cfg)
+        try:
+            summary = replay(
+                reader,
+                backend,
+                meta,
+                cfg,
+                realtime=args.realtime,
+                out=args.out,
+                report=args.report,
+                max_frames=args.max_frames,
+                model=mpath,
+            )
+        finally:
+            backend.close()
+    print_summary(summary)
+    return 0
+
+
+def replay(
+    reader: VideoReader,
+    backend: Backend,
+    meta: ModelMetadata,
+    cfg: Config,
+    *,
+    realtime: bool = False,
+    out: str | None = None,
+    report: str | None = None,
+    max_frames: int | None = None,
+    model: Path | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Run the pipeline over `reader`; write --out/--report; return the summary dict."""
+    perception = Perception(meta, cfg.perception, backend.input)
+    info = reader.info
+    writer = open_writer(Path(out), info.fps, info.width, info.height) if out else None
+    total = (
+        min(info.frame_count, max_frames)
+        if max_frames and info.frame_count
+        else (max_frames or info.frame_count)
+    )
+    progress = progress or Progress(total)
+    rows: list[dict[str, Any]] = []
+    last: list[FrameDecision] = []
+    t_start = time.perf_counter()
+
+    def on_result(item: FrameItem, result: InferenceResult) -> None:
+        d = perception.decide(
+            result, item.timestamp, item.frame.shape, preprocess_ms=item.timings_ms["preprocess"]
+        )
+        timings = dict(item.timings_ms)
+        timings.update(d.timings_ms)
+        if writer is not None:
+            from payload.perception.annotate import annotate
+
+            t0 = time.perf_counter()
+            elapsed = t0 - t_start
+            writer.write(annotate(item.frame, d, (len(rows) + 1) / elapsed if elapsed > 0 else None))
+            timings["annotate"] = (time.perf_counter() - t0) * 1e3
+        rows.append(frame_record(item.index, d, timings))
+        last[:] = [d]
+        progress.update(len(rows))
+
+    try:
+        stats = run_video(
+            reader, backend, perception.preprocess, on_result, realtime=realtime, max_frames=max_frames
+        )
+    finally:
+        progress.close()
+        if writer is not None:
+            writer.release()
+    if not rows:
+        raise InputError(f"video {info.path}: no frame was processed")
+    final = last[0]
+    summary = {
+        "video": str(info.path),
+        "model": str(model) if model else "",
+        "backend": getattr(backend, "detail", backend.name),
+        "mode": "realtime" if realtime else "deterministic",
+        "source": {
+            "width": info.width,
+            "height": info.height,
+            "fps": info.fps,
+            "frame_count": info.frame_count,
+        },
+        "frames": stats.frames_processed,
+        "frames_read": stats.frames_read,
+        "frames_dropped": stats.frames_dropped,
+        "wall_s": round(stats.wall_s, 3),
+        "fps": round(stats.fps, 3),
+        "latency_ms": percentiles(rows),
+        "safety_prediction": round(final.safety_prediction, 6),
+        "verdict": "safe" if perception.evaluator.vote.verdict else "unsafe",
+        "settings": settings_summary(perception),
+        "out": out or None,
+    }
+    if report:
+        write_json(Path(report), {"summary": summary, "frames": rows})
+    return summary
+
+
+def write_json(path: Path, data: Any) -> None:
+    try:
+        path.write_text(json.dumps(data, indent=1) + "\n")
+    except OSError as exc:
+        raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def print_summary(s: dict[str, Any]) -> None:
+    src = s["source"]
+    lat = s["latency_ms"]
+    post = sum(lat[k]["p50"] for k in ("postprocess", "e1", "e2", "verdict", "landing") if k in lat)
+    st = s["settings"]
+    print(f"video    {s['video']} ({src['width']}x{src['height']}, {src['fps']:.1f} fps)")
+    print(f"model    {s['model']} on {s['backend']}")
+    dropped = f", {s['frames_dropped']} dropped" if s["mode"] == "realtime" else ""
+    print(
+        f"frames   {s['frames']} processed{dropped} in {s['wall_s']:.1f} s: {s['fps']:.2f} frames/s "
+        f"({s['mode']})"
+    )
+    print(
+        f"latency  p50 infer {lat.get('infer', {}).get('p50', 0):.1f} ms, preprocess "
+        f"{lat.get('preprocess', {}).get('p50', 0):.1f} ms, post-processing {post:.1f} ms"
+    )
+    e1 = f"E1 k={st['e1_kernel']}" if st["e1"] else "E1 off"
+    e2 = f"E2 {st['e2_history']} frames" if st["e2"] else "E2 off"
+    print(
+        f"settings θs {st['theta_safe']:.2f} θd {st['theta_danger']:.2f}, {e1}, {e2}, square {st['square']:g}"
+    )
+    print(f"verdict  safety prediction {s['safety_prediction']:.2f} -> {s['verdict'].upper()}")

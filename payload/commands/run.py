@@ -1,0 +1,85 @@
+"""`payload run`: the live service (camera -> isolated inference -> decision -> MAVLink LANDING_TARGET)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+from pathlib import Path
+
+from payload.config import Config, load_config, parse_override
+from payload.errors import ConfigError, ModelError
+
+log = logging.getLogger("payload.service")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "run", help="run the live service (camera in, MAVLink LANDING_TARGET out)",
+        description="Run the onboard service. Works without a config file: defaults for everything, "
+                    "the bundled model, backend auto.",
+    )
+    p.add_argument("--config", metavar="FILE", help="TOML configuration (see `payload config --default`)")
+    p.add_argument("--source", metavar="SRC", help="camera.source: /dev/video0, 0, rtsp://..., a GStreamer "
+                   "pipeline (with '!'), picamera2, or a video file")
+    p.add_argument("--loop", action="store_true", help="camera.loop: loop a video file")
+    p.add_argument("--mavlink", metavar="CONN", help="mavlink.connection: /dev/ttyAMA0:921600, "
+                   "udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT")
+    p.add_argument("--backend", metavar="B", help="model.backend: auto, edgetpu, litert or numpy")
+    p.add_argument("--model", metavar="M", help="model.path: the .tflite to run")
+    p.add_argument("--status-file", metavar="FILE",
+                   help="service.status_file: JSON status written periodically")
+    p.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
+                   help="override any config key (repeatable)")
+    p.set_defaults(func=main)
+
+
+def build_config(args: argparse.Namespace) -> Config:
+    """Config file, then the dedicated flags, then --set (last wins); ConfigError names the bad key."""
+    overrides: list[tuple[str, object]] = []
+    for flag, key in (("source", "camera.source"), ("mavlink", "mavlink.connection"),
+                      ("backend", "model.backend"), ("model", "model.path"),
+                      ("status_file", "service.status_file")):
+        value = getattr(args, flag, None)
+        if value is not None:
+            overrides.append((key, value))
+    if getattr(args, "loop", False):
+        overrides.append(("camera.loop", "true"))
+    overrides += [parse_override(s) for s in args.set]
+    cfg = load_config(args.config, overrides)
+    if not cfg.camera.source:
+        raise ConfigError("camera.source is empty: pass --source DEVICE_OR_VIDEO or set it in the config")
+    if cfg.mavlink.connection:
+        from payload.mavlink.connection import parse_connection
+
+        parse_connection(cfg.mavlink.connection)
+    return cfg
+
+
+def model_path(cfg: Config) -> Path:
+    from payload.paths import default_model
+
+    path = Path(cfg.model.path) if cfg.model.path else default_model()
+    if not path.is_file():
+        raise ModelError(f"model {path} not found (set model.path or --model)")
+    return path
+
+
+def recipes_for(cfg: Config, path: Path) -> list:
+    """The primary backend, then its CPU fallbacks."""
+    from payload.service.inference import BackendSpec
+
+    spec = BackendSpec(str(path), cfg.model.backend, cfg.model.threads, cfg.model.edgetpu_device)
+    return [spec, *spec.cpu_fallbacks()]
+
+
+def main(args: argparse.Namespace) -> int:
+    if getattr(args, "verbose", 0) == 0:
+        logging.getLogger("payload").setLevel(logging.INFO)
+    cfg = build_config(args)
+    path = model_path(cfg)
+    from payload.model.metadata import load_metadata
+    from payload.service.app import Service
+
+    service = Service(cfg, recipes=recipes_for(cfg, path), meta=load_metadata(path))
+    return asyncio.run(service.run())

@@ -1,0 +1,227 @@
+"""`payload validate MANIFEST`: the paper's real-world protocol on labelled videos.
+
+Per video: the safety prediction and verdict with the configured settings, and the accuracy over
+all videos for V1 (θs = θd = 0.5) and the θs sweep (V2 = best), each for raw output, E1, E2 and
+E1+E2. Inference runs once per video. A video that fails is reported and skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from payload.commands.replay import (
+    Progress,
+    add_model_options,
+    add_perception_options,
+    config_from_args,
+    open_model,
+    write_json,
+)
+from payload.errors import InputError, PayloadError
+from payload.model.backend import InferenceResult
+from payload.perception import probabilities
+from payload.perception.pipeline import Perception, SiteEvaluator, square_side_mask_px
+from payload.perception.runner import FrameItem, run_video
+from payload.perception.validation import (
+    COMBOS,
+    SWEEP,
+    ManifestEntry,
+    SweepEvaluator,
+    VideoResult,
+    accuracy,
+    format_table,
+    load_manifest,
+    v1_v2,
+)
+from payload.perception.video import VideoReader
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "validate",
+        help="accuracy of the site verdict on labelled videos (the paper's V1/V2)",
+        description="Run the model once over every video of a manifest (CSV video,label[,square] or TOML "
+        "[[video]] tables; paths relative to the manifest) and report per-video safety predictions and "
+        "the accuracy for V1 (θs = θd = 0.5) and the θs sweep 0.1..0.9 (V2 = best), with and without E1/E2.",
+    )
+    p.add_argument("manifest", help="CSV or TOML manifest of labelled videos")
+    add_model_options(p)
+    add_perception_options(p)  # the configured setting; --square: default for videos without one
+    p.add_argument("--csv", metavar="FILE", help="write every video x setting prediction as CSV")
+    p.add_argument("--json", metavar="FILE", help="write the full results as JSON")
+    p.add_argument("--plot", metavar="PNG", help="plot accuracy against θs (needs matplotlib)")
+    p.add_argument("--max-frames", type=int, metavar="N", help="use only the first N frames of each video")
+    p.set_defaults(func=main)
+
+
+def _check_plot_available() -> None:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise InputError("--plot needs matplotlib: pip install 'payload[plot]' (or matplotlib)") from None
+
+
+def validate_video(
+    entry: ManifestEntry, backend: Any, meta: Any, cfg: Any, max_frames: int | None, progress: Progress
+) -> VideoResult:
+    """Inference once over the video; the configured setting and the whole sweep from the same planes."""
+    perc_cfg = cfg.perception
+    if entry.square is not None:
+        perc_cfg = dataclasses.replace(perc_cfg, square=entry.square)
+    perception = Perception(meta, perc_cfg, backend.input)
+    configured = SiteEvaluator(perception.settings)
+    sweep = SweepEvaluator(perception.settings)
+    frames = [0]
+
+    def on_result(item: FrameItem, result: InferenceResult) -> None:
+        p_safe, p_danger = probabilities.safe_danger(result.probabilities, meta)
+        geo = perception.geometry(item.frame.shape)
+        if p_safe.shape != (geo.model_h, geo.model_w):
+            geo = geo.with_model_size(p_safe.shape[1], p_safe.shape[0])
+        scale = min(geo.sx, geo.sy)
+        unsafe = configured.unsafe(p_safe, p_danger)
+        configured.judge(unsafe, square_side_mask_px(configured.settings.square, unsafe.shape, scale))
+        sweep.update(p_safe, p_danger, scale)
+        frames[0] += 1
+        progress.update(frames[0])
+
+    with VideoReader(entry.video) as reader:
+        progress.total = min(reader.info.frame_count, max_frames or reader.info.frame_count)
+        run_video(reader, backend, perception.preprocess, on_result, max_frames=max_frames)
+    return VideoResult(entry, frames[0], configured.vote.prediction, sweep.predictions())
+
+
+def main(args: argparse.Namespace) -> int:
+    cfg = config_from_args(args)
+    entries = load_manifest(args.manifest)
+    if args.plot:
+        _check_plot_available()
+    if args.max_frames is not None and args.max_frames < 1:
+        raise InputError("--max-frames must be >= 1")
+    backend, meta, mpath = open_model(cfg)
+    results: list[VideoResult] = []
+    failures: list[dict[str, str]] = []
+    try:
+        for i, entry in enumerate(entries, 1):
+            label = f"[{i}/{len(entries)}] {entry.video.name} "
+            progress = Progress(0, label)
+            try:
+                r = validate_video(entry, backend, meta, cfg, args.max_frames, progress)
+            except PayloadError as exc:
+                progress.close()
+                failures.append({"video": str(entry.video), "error": str(exc)})
+                print(f"{label}FAILED: {exc} (skipped)", file=sys.stderr)
+                continue
+            progress.close()
+            results.append(r)
+            mark = "ok" if r.correct else "WRONG"
+            print(
+                f"{label}{r.frames} frames, label {'safe' if entry.safe else 'unsafe'}, "
+                f"prediction {r.prediction:.2f} {'SAFE' if r.verdict else 'UNSAFE'} {mark}",
+                file=sys.stderr,
+            )
+    finally:
+        backend.close()
+    if not results:
+        raise InputError(f"manifest {args.manifest}: no video could be validated ({len(failures)} failed)")
+    acc = accuracy(results)
+    table = v1_v2(acc)
+    print_report(results, failures, table, cfg, meta)
+    if args.csv:
+        write_csv(Path(args.csv), results)
+    if args.json:
+        write_json(Path(args.json), to_json(results, failures, acc, table, str(mpath)))
+    if args.plot:
+        plot(Path(args.plot), acc)
+    return 0
+
+
+def print_report(results: list[VideoResult], failures: list[dict[str, str]], table: dict, cfg: Any,
+                 meta: Any) -> None:  # fmt: skip
+    n_safe = sum(r.entry.safe for r in results)
+    width = max(len(r.entry.video.name) for r in results)
+    print(f"{'video':<{width}}  label   frames  prediction  verdict  correct")
+    for r in results:
+        print(
+            f"{r.entry.video.name:<{width}}  {'safe' if r.entry.safe else 'unsafe':<6} {r.frames:>7}  "
+            f"{r.prediction:>10.2f}  {'safe' if r.verdict else 'unsafe':<7}  {'yes' if r.correct else 'no'}"
+        )
+    correct = sum(r.correct for r in results)
+    print(
+        f"\n{len(results)} videos ({n_safe} safe, {len(results) - n_safe} unsafe), {len(failures)} failed; "
+        f"configured settings: accuracy {correct / len(results):.3f} ({correct}/{len(results)})\n"
+    )
+    print(format_table(table))
+
+
+def write_csv(path: Path, results: list[VideoResult]) -> None:
+    try:
+        with path.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["video", "label", "frames", "post_processing", "theta_safe", "theta_danger",
+                        "safety_prediction", "verdict", "correct"])  # fmt: skip
+            for r in results:
+                for (combo, t), pred in r.sweep.items():
+                    verdict = pred >= 0.5
+                    w.writerow([
+                        str(r.entry.video), "safe" if r.entry.safe else "unsafe", r.frames, combo, t,
+                        round(1 - t, 10), round(pred, 6), "safe" if verdict else "unsafe",
+                        int(verdict == r.entry.safe),
+                    ])  # fmt: skip
+    except OSError as exc:
+        raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def to_json(results: list[VideoResult], failures: list[dict[str, str]], acc: dict, table: dict,
+            model: str) -> dict[str, Any]:  # fmt: skip
+    def finite(x: float) -> float | None:
+        return None if math.isnan(x) else x
+
+    return {
+        "model": model,
+        "videos": [
+            {
+                "video": str(r.entry.video),
+                "label": "safe" if r.entry.safe else "unsafe",
+                "square": r.entry.square,
+                "frames": r.frames,
+                "safety_prediction": round(r.prediction, 6),
+                "verdict": "safe" if r.verdict else "unsafe",
+                "correct": r.correct,
+                "sweep": {combo: {str(t): round(r.sweep[(combo, t)], 6) for t in SWEEP} for combo in COMBOS},
+            }
+            for r in results
+        ],
+        "failed": failures,
+        "accuracy": {combo: {str(t): a for t, a in by_t.items()} for combo, by_t in acc.items()},
+        "table": {combo: {k: finite(v) for k, v in row.items()} for combo, row in table.items()},
+    }
+
+
+def plot(path: Path, acc: dict[str, dict[float, float]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for combo, by_t in acc.items():
+        ax.plot(list(by_t), list(by_t.values()), marker="o", label=combo)
+    ax.set_xlabel("safety threshold θs (θd = 1 - θs)")
+    ax.set_ylabel("accuracy over videos")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=100)
+    except OSError as exc:
+        raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)

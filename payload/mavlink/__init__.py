@@ -1,0 +1,1 @@
+"""MAVLink side of the service: connection strings, message builders, telemetry, the link."""

@@ -1,0 +1,144 @@
+"""Latest autopilot telemetry with the local monotonic time it arrived, and autopilot-reboot detection."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+from payload import geometry
+
+GIMBAL_FLAGS_YAW_LOCK = 8
+GIMBAL_FLAGS_YAW_IN_VEHICLE_FRAME = 64
+GIMBAL_FLAGS_YAW_IN_EARTH_FRAME = 128
+ROTATION_PITCH_270 = 25  # MAV_SENSOR_ROTATION_PITCH_270: facing down
+
+
+@dataclass(frozen=True)
+class Attitude:
+    roll: float
+    pitch: float
+    yaw: float
+    rx_ns: int
+
+
+@dataclass(frozen=True)
+class Gimbal:
+    """Gimbal roll/pitch (horizon-referenced) and yaw, relative to the body unless `yaw_earth`."""
+
+    roll: float
+    pitch: float
+    yaw: float
+    yaw_earth: bool
+    rx_ns: int
+
+
+@dataclass(frozen=True)
+class Scalar:
+    value: float
+    rx_ns: int
+
+
+@dataclass(frozen=True)
+class Position:
+    north: float
+    east: float
+    down: float
+    rx_ns: int
+
+
+@dataclass
+class Telemetry:
+    """What the rx task last heard; `attitude_at` picks the sample nearest an exposure time."""
+
+    attitude: Attitude | None = None
+    gimbal: Gimbal | None = None
+    rangefinder: Scalar | None = None  # metres, downward sensor
+    relative_alt: Scalar | None = None  # metres above home
+    local_position: Position | None = None
+    _attitudes: deque[Attitude] = field(default_factory=lambda: deque(maxlen=64))
+
+    def update(self, msg: Any, rx_ns: int) -> None:
+        """Take one received MAVLink message (others are ignored)."""
+        kind = msg.get_type()
+        if kind == "ATTITUDE":
+            self.attitude = Attitude(msg.roll, msg.pitch, msg.yaw, rx_ns)
+            self._attitudes.append(self.attitude)
+        elif kind == "GIMBAL_DEVICE_ATTITUDE_STATUS":
+            try:
+                r = geometry.quaternion_to_rotation(msg.q)
+            except ValueError:
+                return
+            roll, pitch, yaw = geometry.rpy_from_rotation(r)
+            flags = int(msg.flags)
+            if flags & GIMBAL_FLAGS_YAW_IN_EARTH_FRAME:
+                earth = True
+            elif flags & GIMBAL_FLAGS_YAW_IN_VEHICLE_FRAME:
+                earth = False
+            else:  # older gimbals: yaw lock means earth-referenced yaw
+                earth = bool(flags & GIMBAL_FLAGS_YAW_LOCK)
+            self.gimbal = Gimbal(roll, pitch, yaw, earth, rx_ns)
+        elif kind == "MOUNT_STATUS":
+            cd = math.radians(0.01)
+            self.gimbal = Gimbal(msg.pointing_b * cd, msg.pointing_a * cd, msg.pointing_c * cd, False, rx_ns)
+        elif kind == "DISTANCE_SENSOR":
+            if msg.orientation == ROTATION_PITCH_270 and msg.min_distance <= msg.current_distance <= \
+                    msg.max_distance and msg.current_distance > 0:
+                self.rangefinder = Scalar(msg.current_distance / 100.0, rx_ns)
+        elif kind == "GLOBAL_POSITION_INT":
+            self.relative_alt = Scalar(msg.relative_alt / 1000.0, rx_ns)
+        elif kind == "LOCAL_POSITION_NED":
+            self.local_position = Position(msg.x, msg.y, msg.z, rx_ns)
+
+    def attitude_at(self, t_ns: int, max_age_ns: int) -> Attitude | None:
+        """The attitude sample received nearest to `t_ns`, if one lies within `max_age_ns` of it."""
+        best = min(self._attitudes, key=lambda a: abs(a.rx_ns - t_ns), default=None)
+        if best is None or abs(best.rx_ns - t_ns) > max_age_ns:
+            return None
+        return best
+
+    def height_m(self, now_ns: int, max_age_ns: int) -> float | None:
+        """Height above ground: a fresh rangefinder first, else a fresh relative altitude (flat ground)."""
+        for s in (self.rangefinder, self.relative_alt):
+            if s is not None and now_ns - s.rx_ns <= max_age_ns and s.value > 0:
+                return s.value
+        return None
+
+    def fresh_gimbal(self, now_ns: int, max_age_ns: int) -> Gimbal | None:
+        g = self.gimbal
+        return g if g is not None and now_ns - g.rx_ns <= max_age_ns else None
+
+    def fresh_position(self, now_ns: int, max_age_ns: int) -> Position | None:
+        p = self.local_position
+        return p if p is not None and now_ns - p.rx_ns <= max_age_ns else None
+
+    def clear(self) -> None:
+        """Drop everything (after an autopilot reboot)."""
+        self.attitude = self.gimbal = self.rangefinder = self.relative_alt = self.local_position = None
+        self._attitudes.clear()
+
+
+@dataclass
+class RebootDetector:
+    """Autopilot reboot (or link return): a heartbeat gap, or time_boot_ms going backwards."""
+
+    heartbeat_timeout_s: float = 3.0
+    backwards_tolerance_ms: int = 500
+    _last_hb: float | None = None
+    _last_boot_ms: int | None = None
+
+    def on_heartbeat(self, now_s: float) -> bool:
+        """True when heartbeats return after a gap (the autopilot may have rebooted: re-request rates)."""
+        gap = self._last_hb is not None and now_s - self._last_hb > self.heartbeat_timeout_s
+        self._last_hb = now_s
+        return gap
+
+    def on_time_boot_ms(self, ms: int) -> bool:
+        """True when the autopilot's boot clock jumps backwards."""
+        back = self._last_boot_ms is not None and ms < self._last_boot_ms - self.backwards_tolerance_ms
+        self._last_boot_ms = ms
+        return back
+
+    def heartbeat_age(self, now_s: float) -> float | None:
+        return None if self._last_hb is None else now_s - self._last_hb

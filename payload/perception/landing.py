@@ -1,0 +1,116 @@
+"""Landing pixel: the safe pixel farthest from anything unsafe, steady from frame to frame.
+
+Clearance of a pixel = Euclidean distance (in mask pixels, centre to centre) to the nearest unsafe
+pixel, where everything outside the frame counts as unsafe (the camera cannot see it). It comes
+from `cv2.distanceTransform` with the 5x5 chamfer mask (fast; within a few percent of Euclidean),
+and the chosen pixel's clearance is then recomputed exactly, so the reported clearance and the
+minimum-clearance test are exact.
+
+Choice: let `best` be the largest clearance. With a previous choice whose exact clearance is still
+>= the minimum and >= best - hysteresis, keep it (the target does not jump between similar sites).
+Otherwise take, among pixels within `TIE_PX` of `best`, the one nearest the image centre. None when
+no pixel has the minimum clearance (nothing safe is never a target).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+TIE_PX = 0.5  # clearances this close to the best count as equal: tie-break toward the centre
+
+
+@dataclass(frozen=True)
+class LandingChoice:
+    """A landing pixel in mask coordinates (x = column, y = row) and its exact clearance in mask pixels."""
+
+    x: int
+    y: int
+    clearance: float
+
+
+def clearance_px_from_metres(metres: float, distance_m: float, focal_px: float) -> float:
+    """Pinhole: a ground length `metres` at `distance_m` along the optical axis spans this many pixels."""
+    if distance_m <= 0 or focal_px <= 0:
+        raise ValueError(f"distance {distance_m} m and focal length {focal_px} px must be > 0")
+    return metres * focal_px / distance_m
+
+
+def clearance_map(safe: np.ndarray) -> np.ndarray:
+    """Approximate clearance (float32, mask pixels) of every pixel; 0 on unsafe pixels."""
+    padded = cv2.copyMakeBorder(
+        np.ascontiguousarray(safe).view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0
+    )
+    return cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1]
+
+
+def exact_clearance(safe: np.ndarray, x: int, y: int, guess: float = 0.0) -> float:
+    """Exact Euclidean clearance of pixel (x, y): nearest unsafe pixel or the frame's outside.
+
+    Searches a window around the pixel, starting from the radius `guess` (e.g. the chamfer
+    estimate) and widening until the answer cannot lie outside it.
+    """
+    if not safe[y, x]:
+        return 0.0
+    h, w = safe.shape
+    edge = float(min(x + 1, y + 1, w - x, h - y))  # distance to the first pixel outside the frame
+    r = math.ceil(min(guess * 1.1 + 2.0, edge))
+    while True:
+        y0, y1, x0, x1 = max(0, y - r), min(h, y + r + 1), max(0, x - r), min(w, x + r + 1)
+        ys, xs = np.nonzero(~safe[y0:y1, x0:x1])
+        if ys.size:
+            d = float(np.sqrt(np.min((ys + y0 - y) ** 2 + (xs + x0 - x) ** 2)))
+            if d <= r or r >= edge:  # anything outside the window is farther than r
+                return min(d, edge)
+            r = math.ceil(min(d, edge))
+        elif r >= edge:
+            return edge
+        else:
+            r = math.ceil(min(2 * r + 4, edge))
+
+
+def choose_landing_pixel(
+    safe: np.ndarray,
+    min_clearance: float,
+    previous: tuple[float, float] | None = None,
+    hysteresis: float = 0.0,
+) -> LandingChoice | None:
+    """The landing pixel of a boolean safe mask (see module doc), or None."""
+    if not safe.any():
+        return None
+    dist = clearance_map(safe)
+    best = float(dist.max())
+    h, w = safe.shape
+    if previous is not None:
+        px, py = round(previous[0]), round(previous[1])
+        if 0 <= px < w and 0 <= py < h and safe[py, px]:
+            c = exact_clearance(safe, px, py, float(dist[py, px]))
+            if c >= min_clearance and c >= best - hysteresis:
+                return LandingChoice(px, py, c)
+    ys, xs = np.nonzero(dist >= best - TIE_PX)
+    order = np.argsort((xs - (w - 1) / 2.0) ** 2 + (ys - (h - 1) / 2.0) ** 2, kind="stable")
+    for i in order[:8]:  # the chamfer estimate can be off by a little: verify the top few exactly
+        x, y = int(xs[i]), int(ys[i])
+        c = exact_clearance(safe, x, y, float(dist[y, x]))
+        if c >= min_clearance:
+            return LandingChoice(x, y, c)
+    return _fallback_exact(safe, min_clearance)
+
+
+def _fallback_exact(safe: np.ndarray, min_clearance: float) -> LandingChoice | None:
+    """Rare path: the chamfer estimate overrated every top candidate; use the exact transform."""
+    padded = cv2.copyMakeBorder(
+        np.ascontiguousarray(safe).view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0
+    )
+    dist = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+    best = float(dist.max())
+    if best < min_clearance or best <= 0:
+        return None
+    h, w = safe.shape
+    ys, xs = np.nonzero(dist >= best - TIE_PX)
+    i = int(np.argmin((xs - (w - 1) / 2.0) ** 2 + (ys - (h - 1) / 2.0) ** 2))
+    x, y = int(xs[i]), int(ys[i])
+    return LandingChoice(x, y, exact_clearance(safe, x, y, best))

@@ -1,0 +1,246 @@
+"""The perception pipeline: the single place `payload replay`, `payload validate` and the service use.
+
+API (kept stable; the live service calls exactly this)::
+
+    p = Perception(meta: ModelMetadata, cfg: PerceptionConfig, input_spec: TensorSpec)
+    x = p.preprocess(frame)                 # uint8 BGR/BGRA/gray frame, any size -> model input
+                                            # (input dtype, shape of input_spec incl. batch dim)
+    d = p.decide(result, timestamp, frame.shape, min_clearance_px=None) -> FrameDecision
+    p.reset()                               # new flight/video: clears E2 history, vote, hysteresis
+
+`decide` runs, in order: probabilities (P(safe), P(danger) from metadata class order) -> masks
+(θs, θd; uncertain is unsafe) -> E1 box blur -> E2 temporal history -> central-square verdict and
+running safety prediction -> landing pixel. Its state (E2 window, vote, previous landing pixel)
+advances once per call, so call it once per processed frame, in order.
+
+`min_clearance_px` (source pixels) overrides `cfg.min_clearance_px` for this frame; the service
+passes `landing.clearance_px_from_metres(cfg.min_clearance_m, range_m, fx)` when
+`cfg.min_clearance_m > 0`. All user-facing lengths (square side when > 1, clearances,
+hysteresis) are in source pixels; they are converted to mask pixels conservatively (the larger of
+the two axis scales), and reported clearances back with the smaller one.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from payload.config import PerceptionConfig
+from payload.errors import ConfigError, InputError
+from payload.model.backend import InferenceResult, TensorSpec
+from payload.model.metadata import ModelMetadata
+from payload.perception import landing, masks, preprocess, probabilities, verdict
+from payload.perception.e1 import DEFAULT_THRESHOLD, box_blur_unsafe
+from payload.perception.e2 import TemporalHistory
+
+
+@dataclass
+class FrameDecision:
+    """What the pipeline concluded about one frame.
+
+    `landing_px`: (u, v) in source pixel coordinates, or None when nothing is safe enough;
+    `clearance_px`: its clearance in source pixels (None with no landing pixel); `unsafe_mask`:
+    bool at model output resolution, after E1/E2; `square_box`: the central square in source pixels
+    (u0, v0, u1, v1, pixel edges); `geometry`: the source <-> mask coordinate map.
+    """
+
+    index: int
+    timestamp: float
+    safe_fraction: float
+    square_safe: bool
+    safety_prediction: float
+    landing_px: tuple[float, float] | None
+    clearance_px: float | None
+    unsafe_mask: np.ndarray
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    square_box: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    geometry: preprocess.CropGeometry | None = None
+    danger_mask: np.ndarray | None = None  # confidently dangerous pixels (before E1/E2), for overlays
+
+
+@dataclass(frozen=True)
+class PostSettings:
+    """One post-processing setting: thresholds, E1, E2, central square."""
+
+    theta_safe: float
+    theta_danger: float
+    e1: bool = True
+    e1_kernel: int = 15
+    e1_threshold: float = DEFAULT_THRESHOLD
+    e2: bool = True
+    e2_history: int = 5
+    square: float = 0.25  # fraction of the shorter mask side if <= 1, else source pixels
+
+
+def settings_from_config(cfg: PerceptionConfig, meta: ModelMetadata) -> PostSettings:
+    """Resolve thresholds (negative: from the model metadata; θd defaults to 1 - θs) and check E1."""
+    if cfg.theta_safe < 0 and cfg.theta_danger < 0:
+        ts, td = meta.theta_safe, meta.theta_danger
+    else:
+        ts, td = masks.resolve_thresholds(cfg.theta_safe, cfg.theta_danger, meta.theta_safe)
+    if not 0.0 <= cfg.e1_threshold < 1.0:
+        raise ConfigError(f"config key perception.e1_threshold: {cfg.e1_threshold} must be in [0, 1)")
+    if cfg.e1_kernel < 1 or cfg.e1_kernel % 2 == 0:
+        raise ConfigError(f"config key perception.e1_kernel: {cfg.e1_kernel} must be an odd number >= 1")
+    if cfg.e2_history < 1:
+        raise ConfigError(f"config key perception.e2_history: {cfg.e2_history} must be >= 1")
+    if cfg.square <= 0:
+        raise ConfigError(f"config key perception.square: {cfg.square} must be > 0")
+    return PostSettings(
+        float(ts), float(td), cfg.e1, cfg.e1_kernel, cfg.e1_threshold, cfg.e2, cfg.e2_history, cfg.square
+    )
+
+
+def square_side_mask_px(square: float, mask_shape: tuple[int, ...], mask_px_per_source_px: float) -> float:
+    """The central square's side in mask pixels (a fraction of the shorter side, or source pixels)."""
+    if square <= 1:
+        return square
+    return max(1.0, square * mask_px_per_source_px)
+
+
+class SiteEvaluator:
+    """Masks, E1, E2 and the central-square vote for one setting (state: E2 window and vote)."""
+
+    def __init__(self, settings: PostSettings) -> None:
+        self.settings = settings
+        self.history = TemporalHistory(settings.e2_history)
+        self.vote = verdict.SiteVote()
+
+    def reset(self) -> None:
+        self.history.reset()
+        self.vote.reset()
+
+    def unsafe(
+        self, p_safe: np.ndarray, p_danger: np.ndarray, timings: dict[str, float] | None = None
+    ) -> np.ndarray:
+        """This frame's unsafe mask after E1 and E2 (advances the E2 window)."""
+        s = self.settings
+        t0 = time.perf_counter()
+        mask = masks.unsafe_mask(p_safe, p_danger, s.theta_safe, s.theta_danger)
+        t1 = time.perf_counter()
+        if s.e1:
+            mask = box_blur_unsafe(mask, s.e1_kernel, s.e1_threshold)
+        t2 = time.perf_counter()
+        if s.e2:
+            mask = self.history.push(mask)
+        t3 = time.perf_counter()
+        if timings is not None:
+            timings["masks"] = (t1 - t0) * 1e3
+            timings["e1"] = (t2 - t1) * 1e3
+            timings["e2"] = (t3 - t2) * 1e3
+        return mask
+
+    def judge(self, unsafe: np.ndarray, side_mask_px: float) -> tuple[float, bool, float, tuple[int, ...]]:
+        """(safe fraction in the square, square safe, running prediction, square box in mask pixels)."""
+        box = verdict.central_square(unsafe.shape, side_mask_px)
+        frac = verdict.safe_fraction(unsafe, box)
+        ok = verdict.square_is_safe(frac)
+        return frac, ok, self.vote.update(ok), box
+
+
+class Perception:
+    """Preprocessing and per-frame decisions for one model and one perception configuration."""
+
+    def __init__(self, meta: ModelMetadata, cfg: PerceptionConfig, input_spec: TensorSpec) -> None:
+        self.meta = meta
+        self.cfg = cfg
+        self.input_spec = input_spec
+        self.model_h, self.model_w = preprocess.check_input_spec(input_spec)
+        self.lut = preprocess.input_lut(meta, input_spec)
+        self.settings = settings_from_config(cfg, meta)
+        self.evaluator = SiteEvaluator(self.settings)
+        self._geometry: dict[tuple[int, int], preprocess.CropGeometry] = {}
+        self._previous: tuple[float, float] | None = None  # last landing pixel, source coordinates
+        self._index = 0
+        self.last_preprocess_ms = 0.0
+
+    def reset(self) -> None:
+        """Forget everything temporal: E2 window, running vote, landing hysteresis, frame index."""
+        self.evaluator.reset()
+        self._previous = None
+        self._index = 0
+
+    def geometry(self, frame_shape: tuple[int, ...]) -> preprocess.CropGeometry:
+        """The crop geometry of a source frame shape onto the model input (cached per shape)."""
+        key = (int(frame_shape[0]), int(frame_shape[1]))
+        geo = self._geometry.get(key)
+        if geo is None:
+            geo = preprocess.crop_geometry(key[1], key[0], self.model_w, self.model_h)
+            self._geometry[key] = geo
+        return geo
+
+    def preprocess(self, frame: np.ndarray) -> np.ndarray:
+        """Model input (input dtype and shape, batch dim included) of a camera frame. Thread-safe."""
+        t0 = time.perf_counter()
+        if not isinstance(frame, np.ndarray) or frame.ndim not in (2, 3):
+            shape = getattr(frame, "shape", type(frame).__name__)
+            raise InputError(f"frame must be an HxW or HxWxC image array, got {shape}")
+        gray = preprocess.crop_resize_gray(frame, self.geometry(frame.shape))
+        out = preprocess.apply_lut(gray, self.lut).reshape(self.input_spec.shape)
+        self.last_preprocess_ms = (time.perf_counter() - t0) * 1e3
+        return out
+
+    def decide(
+        self,
+        result: InferenceResult,
+        timestamp: float,
+        frame_shape: tuple[int, ...],
+        min_clearance_px: float | None = None,
+        *,
+        preprocess_ms: float | None = None,
+    ) -> FrameDecision:
+        """Everything after inference for one frame (see the module doc). Advances the temporal state."""
+        timings: dict[str, float] = {
+            "preprocess": self.last_preprocess_ms if preprocess_ms is None else preprocess_ms
+        }
+        t0 = time.perf_counter()
+        p_safe, p_danger = probabilities.safe_danger(result.probabilities, self.meta)
+        t1 = time.perf_counter()
+        unsafe = self.evaluator.unsafe(p_safe, p_danger, timings)
+        timings["postprocess"] = (t1 - t0) * 1e3 + timings.pop("masks")
+        mask_h, mask_w = unsafe.shape
+        geo = self.geometry(frame_shape)
+        if (mask_w, mask_h) != (geo.model_w, geo.model_h):
+            geo = geo.with_model_size(mask_w, mask_h)
+        to_mask = max(geo.sx, geo.sy)  # mask pixels per source pixel, conservative
+        t2 = time.perf_counter()
+        side = square_side_mask_px(self.settings.square, unsafe.shape, min(geo.sx, geo.sy))
+        frac, ok, prediction, box = self.evaluator.judge(unsafe, side)
+        t3 = time.perf_counter()
+        timings["verdict"] = (t3 - t2) * 1e3
+        min_src = self.cfg.min_clearance_px if min_clearance_px is None else float(min_clearance_px)
+        previous = None
+        if self._previous is not None:
+            px, py = geo.to_model(*self._previous)
+            previous = (float(px), float(py))
+        choice = landing.choose_landing_pixel(
+            ~unsafe, max(min_src, 0.0) * to_mask, previous, self.cfg.hysteresis_px * to_mask
+        )
+        landing_px = clearance = None
+        if choice is not None:
+            u, v = geo.to_source(choice.x, choice.y)
+            landing_px = (float(u), float(v))
+            clearance = choice.clearance / to_mask
+        self._previous = landing_px
+        timings["landing"] = (time.perf_counter() - t3) * 1e3
+        y0, y1, x0, x1 = box
+        u0, v0 = geo.to_source(x0 - 0.5, y0 - 0.5)
+        u1, v1 = geo.to_source(x1 - 0.5, y1 - 0.5)
+        decision = FrameDecision(
+            index=self._index,
+            timestamp=float(timestamp),
+            safe_fraction=frac,
+            square_safe=ok,
+            safety_prediction=prediction,
+            landing_px=landing_px,
+            clearance_px=clearance,
+            unsafe_mask=unsafe,
+            timings_ms=timings,
+            square_box=(float(u0), float(v0), float(u1), float(v1)),
+            geometry=geo,
+            danger_mask=masks.danger_mask(p_danger, self.settings.theta_danger),
+        )
+        self._index += 1
+        return decision

@@ -1,0 +1,1 @@
+"""The live service behind `payload run`: capture, isolated inference, decision, MAVLink, health."""

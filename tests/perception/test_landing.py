@@ -1,0 +1,121 @@
+"""Landing pixel: always safe, clearance exact and >= the minimum, None when nothing qualifies."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from payload.perception.landing import (
+    choose_landing_pixel,
+    clearance_map,
+    clearance_px_from_metres,
+    exact_clearance,
+)
+
+
+def brute_clearance(safe: np.ndarray) -> np.ndarray:
+    """Euclidean distance of every pixel to the nearest unsafe pixel or the ring just outside."""
+    h, w = safe.shape
+    padded = np.zeros((h + 2, w + 2), bool)
+    padded[1:-1, 1:-1] = safe
+    uy, ux = np.nonzero(~padded)
+    yy, xx = np.mgrid[0:h, 0:w]
+    d = np.sqrt(((yy[..., None] + 1 - uy) ** 2 + (xx[..., None] + 1 - ux) ** 2).min(axis=-1))
+    return np.where(safe, d, 0.0)
+
+
+masks = arrays(np.bool_, st.tuples(st.integers(1, 24), st.integers(1, 24)), elements=st.booleans())
+
+
+@st.composite
+def structured_masks(draw):
+    """Mostly safe masks with a few unsafe rectangles: the realistic case."""
+    h, w = draw(st.integers(4, 40)), draw(st.integers(4, 40))
+    m = np.ones((h, w), bool)
+    for _ in range(draw(st.integers(0, 5))):
+        y, x = draw(st.integers(0, h - 1)), draw(st.integers(0, w - 1))
+        m[y : y + draw(st.integers(1, 12)), x : x + draw(st.integers(1, 12))] = False
+    return m
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.one_of(masks, structured_masks()), st.floats(0, 10))
+def test_landing_pixel_is_safe_with_exact_clearance_at_least_the_minimum(safe, min_clear):
+    truth = brute_clearance(safe)
+    choice = choose_landing_pixel(safe, min_clear)
+    if truth.max() < min_clear or not safe.any():
+        assert choice is None  # never a target when nothing is safe enough
+        return
+    assert choice is not None
+    assert safe[choice.y, choice.x]
+    assert choice.clearance == pytest.approx(truth[choice.y, choice.x], abs=1e-9)
+    assert choice.clearance >= min_clear
+    assert choice.clearance >= truth.max() - 1.0  # near the best (chamfer estimate + tie band)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.one_of(masks, structured_masks()))
+def test_exact_clearance_matches_brute_force(safe):
+    truth = brute_clearance(safe)
+    approx = clearance_map(safe)
+    for y, x in zip(*np.nonzero(safe), strict=True):
+        assert exact_clearance(safe, int(x), int(y), float(approx[y, x]) * 0.5) == pytest.approx(truth[y, x])
+    assert np.allclose(approx, truth, rtol=0.03, atol=0.05)  # the chamfer map is close
+
+
+def test_nothing_safe_gives_none():
+    assert choose_landing_pixel(np.zeros((8, 8), bool), 0.0) is None
+    assert choose_landing_pixel(np.ones((8, 8), bool), 5.0) is None  # the frame edge limits clearance to 4
+
+
+def test_all_safe_picks_the_centre():
+    c = choose_landing_pixel(np.ones((21, 31), bool), 1.0)
+    assert (c.x, c.y) == (15, 10) and c.clearance == 11.0
+
+
+def test_the_largest_clearing_wins():
+    safe = np.zeros((40, 80), bool)
+    safe[5:15, 5:15] = True  # small clearing
+    safe[5:35, 40:75] = True  # large clearing
+    c = choose_landing_pixel(safe, 2.0)
+    assert 40 <= c.x < 75 and 5 <= c.y < 35 and c.clearance >= 14
+
+
+def test_ties_go_toward_the_centre():
+    safe = np.zeros((30, 90), bool)
+    safe[5:25, 5:25] = True  # two equal clearings, the right one nearer the centre column 44.5
+    safe[5:25, 50:70] = True
+    c = choose_landing_pixel(safe, 1.0)
+    assert 50 <= c.x < 70
+
+
+def test_hysteresis_keeps_a_good_previous_choice():
+    safe = np.zeros((40, 100), bool)
+    safe[5:35, 5:35] = True  # clearance 15
+    safe[4:36, 60:92] = True  # clearance 16: a little better
+    fresh = choose_landing_pixel(safe, 1.0)
+    assert fresh.x >= 60
+    kept = choose_landing_pixel(safe, 1.0, previous=(19.0, 19.0), hysteresis=3.0)
+    assert (kept.x, kept.y) == (19, 19) and kept.clearance == 15.0
+    moved = choose_landing_pixel(safe, 1.0, previous=(19.0, 19.0), hysteresis=0.5)
+    assert moved.x >= 60  # not good enough within the hysteresis: move
+    safe[19, 19] = False  # the previous pixel became unsafe: never kept
+    after = choose_landing_pixel(safe, 1.0, previous=(19.0, 19.0), hysteresis=30.0)
+    assert (after.x, after.y) != (19, 19) and safe[after.y, after.x]
+
+
+def test_hysteresis_never_keeps_a_pixel_below_the_minimum():
+    safe = np.ones((40, 40), bool)
+    safe[:, :4] = False
+    c = choose_landing_pixel(safe, 6.0, previous=(5.0, 20.0), hysteresis=100.0)
+    assert c.clearance >= 6.0 and (c.x, c.y) != (5, 20)
+
+
+def test_clearance_from_metres():
+    # 2 m at 20 m range with a 1000 px focal length: 100 px
+    assert clearance_px_from_metres(2.0, 20.0, 1000.0) == pytest.approx(100.0)
+    with pytest.raises(ValueError):
+        clearance_px_from_metres(2.0, 0.0, 1000.0)

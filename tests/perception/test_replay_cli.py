@@ -1,0 +1,251 @@
+"""`payload replay`: exit codes, report schema, annotated output, realtime drops, bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from payload import cli
+from payload.commands import replay
+from payload.model.metadata import ModelMetadata
+
+FIXTURE_MODEL = Path(__file__).resolve().parents[1] / "fixtures" / "models" / "unet_3stage.tflite"
+
+
+@pytest.fixture
+def fake_model(monkeypatch, fake_backend):
+    """Replace model loading with the brightness 'model' (bright = safe), 64x64 uint8 input."""
+    made = []
+
+    def open_model(cfg):
+        b = fake_backend(64)
+        made.append(b)
+        return (
+            b,
+            ModelMetadata(input_height=64, input_width=64, theta_safe=0.5, theta_danger=0.5),
+            Path("fake"),
+        )
+
+    monkeypatch.setattr(replay, "open_model", open_model)
+    return made
+
+
+def run(argv, capsys):
+    rc = cli.main(argv)
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_safe_video_is_safe_and_report_has_the_schema(tmp_path, make_video, fake_model, capsys):
+    video = make_video("safe.avi", "safe", n=12)
+    report = tmp_path / "r.json"
+    rc, out, err = run(["replay", str(video), "--report", str(report)], capsys)
+    assert rc == 0, err
+    assert "safety prediction 1.00 -> SAFE" in out
+    data = json.loads(report.read_text())
+    s = data["summary"]
+    assert s["frames"] == 12 and s["frames_dropped"] == 0 and s["verdict"] == "safe"
+    assert s["safety_prediction"] == 1.0 and s["mode"] == "deterministic"
+    for stage in ("decode", "preprocess", "infer", "postprocess", "e1", "e2", "verdict", "landing"):
+        assert set(s["latency_ms"][stage]) == {"p50", "p95", "p99", "mean"}
+    frames = data["frames"]
+    assert [f["index"] for f in frames] == list(range(12))  # every frame, in order
+    f = frames[0]
+    assert set(f) == {
+        "index",
+        "timestamp",
+        "safe_fraction",
+        "square_safe",
+        "verdict",
+        "safety_prediction",
+        "landing_px",
+        "clearance_px",
+        "timings_ms",
+    }
+    assert f["timestamp"] == 0.0 and frames[1]["timestamp"] == pytest.approx(0.1)
+    assert f["verdict"] == "safe" and f["square_safe"] is True and f["safe_fraction"] == 1.0
+    u, v = f["landing_px"]
+    assert 0 <= u < 160 and 0 <= v < 120 and f["clearance_px"] >= 8.0
+    assert err == ""  # quiet when stderr is not a terminal
+
+
+def test_unsafe_video_with_e1_e2_switches_and_annotated_output(tmp_path, make_video, fake_model, capsys):
+    video = make_video("unsafe.avi", "unsafe", n=8)
+    out_video = tmp_path / "annotated.avi"
+    report = tmp_path / "r.json"
+    rc, _, _ = run(
+        [
+            "replay",
+            str(video),
+            "--out",
+            str(out_video),
+            "--report",
+            str(report),
+            "--no-e1",
+            "--no-e2",
+            "--square",
+            "0.2",
+            "--set",
+            "perception.min_clearance_px=2",
+        ],
+        capsys,
+    )
+    assert rc == 0
+    s = json.loads(report.read_text())["summary"]
+    assert s["verdict"] == "unsafe" and s["safety_prediction"] == 0.0
+    assert s["settings"]["e1"] is False and s["settings"]["e2"] is False and s["settings"]["square"] == 0.2
+    assert s["settings"]["min_clearance_px"] == 2.0
+    cap = cv2.VideoCapture(str(out_video))
+    n = 0
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        n += 1
+        assert frame.shape == (120, 160, 3)
+    assert n == 8
+    assert "annotate" in s["latency_ms"]
+
+
+def test_thresholds_flags_reach_the_pipeline(tmp_path, make_video, fake_model, capsys):
+    video = make_video("v.avi", "safe", n=3)
+    report = tmp_path / "r.json"
+    # bright pixels are P(safe) = 0.86; demanding 0.95 makes the whole frame unsafe
+    rc, _, _ = run(["replay", str(video), "--report", str(report), "--theta-safe", "0.95"], capsys)
+    assert rc == 0
+    s = json.loads(report.read_text())["summary"]
+    assert s["settings"]["theta_safe"] == 0.95 and s["settings"]["theta_danger"] == pytest.approx(0.05)
+    assert s["verdict"] == "unsafe"
+
+
+def test_realtime_drops_frames_when_inference_is_slow(
+    tmp_path, make_video, monkeypatch, fake_backend, capsys
+):
+    def open_model(cfg):
+        return fake_backend(64, delay_s=0.12), ModelMetadata(input_height=64, input_width=64), Path("slow")
+
+    monkeypatch.setattr(replay, "open_model", open_model)
+    video = make_video("rt.avi", "safe", n=20, fps=40.0)  # 25 ms per frame, inference 120 ms
+    report = tmp_path / "r.json"
+    rc, out, _ = run(["replay", str(video), "--realtime", "--report", str(report)], capsys)
+    assert rc == 0
+    data = json.loads(report.read_text())
+    s = data["summary"]
+    assert s["mode"] == "realtime" and s["frames_read"] == 20
+    assert s["frames_dropped"] > 5 and s["frames"] + s["frames_dropped"] == 20
+    idx = [f["index"] for f in data["frames"]]
+    assert idx == sorted(idx) and idx[-1] == 19  # newest frame wins, the last frame is never lost
+    assert "dropped" in out
+
+
+def test_max_frames(tmp_path, make_video, fake_model, capsys):
+    report = tmp_path / "r.json"
+    rc, _, _ = run(
+        ["replay", str(make_video("v.avi", n=10)), "--max-frames", "4", "--report", str(report)], capsys
+    )
+    assert rc == 0 and json.loads(report.read_text())["summary"]["frames"] == 4
+
+
+def test_real_model_end_to_end(tmp_path, make_video, capsys):
+    report = tmp_path / "r.json"
+    video = make_video("v.avi", "unsafe", n=4)
+    rc, _, err = run(
+        [
+            "replay",
+            str(video),
+            "--model",
+            str(FIXTURE_MODEL),
+            "--backend",
+            "litert",
+            "--threads",
+            "1",
+            "--report",
+            str(report),
+        ],
+        capsys,
+    )
+    assert rc == 0, err
+    data = json.loads(report.read_text())
+    assert data["summary"]["frames"] == 4 and data["summary"]["backend"].startswith("litert")
+    assert 0.0 <= data["summary"]["safety_prediction"] <= 1.0
+
+
+def one_line_error(rc, err, *needles):
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("payload replay: error: "), err
+    for n in needles:
+        assert n in lines[0]
+
+
+def test_missing_video(tmp_path, fake_model, capsys):
+    rc, _, err = run(["replay", str(tmp_path / "nope.mp4")], capsys)
+    one_line_error(rc, err, "nope.mp4", "no such file")
+
+
+def test_unreadable_and_empty_videos(tmp_path, fake_model, capsys):
+    junk = tmp_path / "junk.mp4"
+    junk.write_bytes(b"this is not a video" * 100)
+    rc, _, err = run(["replay", str(junk)], capsys)
+    one_line_error(rc, err, "junk.mp4")
+    empty = tmp_path / "empty.avi"
+    writer = cv2.VideoWriter(str(empty), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 64))
+    writer.release()
+    rc, _, err = run(["replay", str(empty)], capsys)
+    one_line_error(rc, err, "empty.avi")
+
+
+def test_corrupt_model(tmp_path, make_video, capsys):
+    bad = tmp_path / "bad.tflite"
+    bad.write_bytes(b"\x00garbage" * 64)
+    rc, _, err = run(["replay", str(make_video("v.avi")), "--model", str(bad), "--backend", "numpy"], capsys)
+    one_line_error(rc, err, "bad.tflite")
+    rc, _, err = run(["replay", str(make_video("v.avi")), "--model", str(tmp_path / "none.tflite")], capsys)
+    one_line_error(rc, err, "none.tflite")
+
+
+def test_model_input_not_8bit(tmp_path, make_video, monkeypatch, fake_backend, capsys):
+    def open_model(cfg):
+        return fake_backend(64, dtype=np.float32), ModelMetadata(), Path("float")
+
+    monkeypatch.setattr(replay, "open_model", open_model)
+    rc, _, err = run(["replay", str(make_video("v.avi"))], capsys)
+    one_line_error(rc, err, "8-bit")
+
+
+def test_bad_config_override(make_video, fake_model, capsys):
+    rc, _, err = run(["replay", str(make_video("v.avi")), "--set", "perception.nope=1"], capsys)
+    one_line_error(rc, err, "perception.nope")
+
+
+def test_no_arguments_uses_the_bundled_sample_and_model(tmp_path, make_video, monkeypatch, capsys):
+    from payload import paths
+
+    sample = make_video("sample.avi", "safe", n=3)
+    monkeypatch.setattr(paths, "sample_video", lambda: sample)
+    monkeypatch.setattr(paths, "default_model", lambda: FIXTURE_MODEL)
+    rc, out, err = run(["replay", "--backend", "litert", "--threads", "1"], capsys)
+    assert rc == 0, err
+    assert str(sample) in out and str(FIXTURE_MODEL) in out
+    monkeypatch.setattr(paths, "sample_video", lambda: tmp_path / "missing.mp4")
+    rc, _, err = run(["replay"], capsys)
+    one_line_error(rc, err, "bundled sample video", "pass a VIDEO")
+
+
+def test_config_file_and_flag_precedence(tmp_path, make_video, fake_model, capsys):
+    conf = tmp_path / "p.toml"
+    conf.write_text("[perception]\ntheta_safe = 0.3\ne2_history = 2\nsquare = 0.4\n")
+    report = tmp_path / "r.json"
+    argv = ["replay", str(make_video("v.avi", n=2)), "--config", str(conf), "--report", str(report)]
+    rc, _, _ = run([*argv, "--set", "perception.square=0.5", "--square", "0.6"], capsys)
+    assert rc == 0
+    st = json.loads(report.read_text())["summary"]["settings"]
+    assert st["theta_safe"] == 0.3 and st["e2_history"] == 2 and st["square"] == 0.6  # flag > --set > file
+    rc, _, err = run(
+        ["replay", str(make_video("w.avi", n=2)), "--config", str(tmp_path / "none.toml")], capsys
+    )
+    one_line_error(rc, err, "none.toml")

@@ -1,0 +1,166 @@
+"""`payload validate`: manifests, the V1/V2 sweep table, outputs, failing videos skipped."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from payload import cli
+from payload.commands import validate
+from payload.errors import InputError
+from payload.model.metadata import ModelMetadata
+from payload.perception.validation import (
+    COMBOS,
+    SWEEP,
+    ManifestEntry,
+    VideoResult,
+    accuracy,
+    load_manifest,
+    v1_v2,
+)
+
+
+@pytest.fixture
+def fake_model(monkeypatch, fake_backend):
+    calls = []
+
+    def open_model(cfg):
+        b = fake_backend(64)
+        calls.append(b)
+        return (
+            b,
+            ModelMetadata(input_height=64, input_width=64, theta_safe=0.5, theta_danger=0.5),
+            Path("fake"),
+        )
+
+    monkeypatch.setattr(validate, "open_model", open_model)
+    return calls
+
+
+def test_csv_manifest_with_header_comments_and_square(tmp_path):
+    m = tmp_path / "m.csv"
+    m.write_text(
+        "# site survey\nvideo,label,square\nfield.mp4,safe\n\nsub/crack.mp4, unsafe ,0.2\nx.mp4,1,300\n"
+    )
+    entries = load_manifest(m)
+    assert entries == [
+        ManifestEntry(tmp_path / "field.mp4", True, None),
+        ManifestEntry(tmp_path / "sub/crack.mp4", False, 0.2),
+        ManifestEntry(tmp_path / "x.mp4", True, 300.0),
+    ]
+
+
+def test_toml_manifest(tmp_path):
+    m = tmp_path / "m.toml"
+    m.write_text(
+        '[[video]]\npath = "a.mp4"\nlabel = "safe"\n\n'
+        '[[video]]\npath = "b.mp4"\nlabel = "unsafe"\nsquare = 0.3\n'
+    )
+    assert load_manifest(m) == [
+        ManifestEntry(tmp_path / "a.mp4", True),
+        ManifestEntry(tmp_path / "b.mp4", False, 0.3),
+    ]
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [("a.mp4,maybe\n", "maybe"), ("a.mp4\n", "fields"), ("a.mp4,safe,big\n", "square"), ("", "no videos")],
+)
+def test_bad_csv_manifest(tmp_path, text, needle):
+    m = tmp_path / "m.csv"
+    m.write_text(text)
+    with pytest.raises(InputError, match=needle):
+        load_manifest(m)
+
+
+def test_accuracy_and_v1_v2():
+    def result(safe: bool, preds: dict[float, float]) -> VideoResult:
+        sweep = {(c, t): preds[t] for c in COMBOS for t in SWEEP}
+        return VideoResult(ManifestEntry(Path("v"), safe), 10, 0.0, sweep)
+
+    # a safe video judged safe only at low θs; an unsafe one judged unsafe everywhere
+    safe_video = result(True, {t: (1.0 if t <= 0.3 else 0.0) for t in SWEEP})
+    unsafe_video = result(False, dict.fromkeys(SWEEP, 0.0))
+    acc = accuracy([safe_video, unsafe_video])
+    assert acc["raw"][0.1] == 1.0 and acc["raw"][0.5] == 0.5
+    table = v1_v2(acc)
+    assert table["raw"] == {"v1": 0.5, "v2": 1.0, "best_theta_safe": 0.3}  # tie 0.1..0.3: nearest 0.5
+
+
+def write_manifest(tmp_path, make_video, rows):
+    lines = ["video,label,square"]
+    for name, kind, label, square in rows:
+        if kind is not None:
+            make_video(name, kind, n=6)
+        lines.append(f"{name},{label},{square or ''}")
+    m = tmp_path / "manifest.csv"
+    m.write_text("\n".join(lines) + "\n")
+    return m
+
+
+def test_validate_end_to_end(tmp_path, make_video, fake_model, capsys):
+    m = write_manifest(
+        tmp_path,
+        make_video,
+        [
+            ("safe1.avi", "safe", "safe", None),
+            ("unsafe1.avi", "unsafe", "unsafe", 0.3),
+            ("wrong.avi", "safe", "unsafe", None),  # a labelled-unsafe site the 'model' calls safe
+            ("gone.avi", None, "safe", None),  # missing: reported and skipped
+        ],
+    )
+    out_json, out_csv, plot = tmp_path / "v.json", tmp_path / "v.csv", tmp_path / "acc.png"
+    rc = cli.main(["validate", str(m), "--json", str(out_json), "--csv", str(out_csv), "--plot", str(plot)])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    assert len(fake_model) == 1 and fake_model[0].calls == 18  # one model, inference once per frame
+    assert "gone.avi FAILED" in err and "no such file" in err
+    assert "[1/4] safe1.avi" in err
+    data = json.loads(out_json.read_text())
+    by_name = {Path(v["video"]).name: v for v in data["videos"]}
+    assert by_name["safe1.avi"]["verdict"] == "safe" and by_name["unsafe1.avi"]["verdict"] == "unsafe"
+    assert by_name["wrong.avi"]["correct"] is False
+    assert len(data["failed"]) == 1
+    assert data["table"]["raw"]["v1"] == pytest.approx(2 / 3)
+    assert set(data["table"]) == set(COMBOS)
+    assert set(data["accuracy"]["E1+E2"]) == {str(t) for t in SWEEP}
+    rows = list(csv.DictReader(out_csv.open()))
+    assert len(rows) == 3 * len(COMBOS) * len(SWEEP)
+    assert plot.stat().st_size > 1000
+    assert "V1 (θs=0.5)" in out and "E1+E2" in out
+    assert "accuracy 0.667 (2/3)" in out
+
+
+def test_validate_all_failing_is_an_error(tmp_path, make_video, fake_model, capsys):
+    m = write_manifest(tmp_path, make_video, [("gone.avi", None, "safe", None)])
+    rc = cli.main(["validate", str(m)])
+    _, err = capsys.readouterr()
+    assert rc == 2 and "no video could be validated" in err.splitlines()[-1]
+
+
+def test_validate_missing_manifest(tmp_path, capsys):
+    rc = cli.main(["validate", str(tmp_path / "none.csv")])
+    _, err = capsys.readouterr()
+    assert (
+        rc == 2 and err.strip() == f"payload validate: error: manifest {tmp_path / 'none.csv'}: no such file"
+    )
+
+
+def test_plot_without_matplotlib_is_a_clear_error(tmp_path, make_video, fake_model, monkeypatch, capsys):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_matplotlib(name, *a, **k):
+        if name.startswith("matplotlib"):
+            raise ImportError(name)
+        return real_import(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_matplotlib)
+    m = write_manifest(tmp_path, make_video, [("a.avi", "safe", "safe", None)])
+    rc = cli.main(["validate", str(m), "--plot", str(tmp_path / "p.png")])
+    _, err = capsys.readouterr()
+    assert rc == 2 and "matplotlib" in err and not fake_model  # fails before any inference

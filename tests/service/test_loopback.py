@@ -1,0 +1,175 @@
+"""SITL-style loopback: the service against a simulated pymavlink autopilot on 127.0.0.1.
+
+The scene is dark (unsafe) except one bright box; the fake backend calls bright pixels safe, so the
+landing pixel is the box centre, (230, 75) in a 320x240 frame with HFOV 60 deg (fx = 277.1 px).
+Angle tolerance 1.5 deg (about 7 px: the pixel is chosen on a 64x64 mask, 3.75 source px per cell).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from conftest import make_config, running
+from svc_fakes import SAFE_BOX, FakeRecipe, SwitchableSource, write_video
+
+from payload import geometry as g
+from payload.mavlink.messages import TELEMETRY_MESSAGES
+
+TOL = math.radians(1.5)
+SYNC_ERR_US = 10_000
+U = (SAFE_BOX[0] + SAFE_BOX[2]) / 2
+V = (SAFE_BOX[1] + SAFE_BOX[3]) / 2
+
+
+def expected_angles():
+    intr = g.make_intrinsics(320, 240, hfov_deg=60.0)
+    r_b = g.body_from_mount_fixed(0.0, math.radians(-90), 0.0) @ g.mount_ray_for_pixel(intr, U, V)
+    return g.angles_from_ray(r_b)
+
+
+def _gaps(items):
+    t = [r.t for r in items]
+    return np.diff(t) if len(t) > 1 else np.array([])
+
+
+def test_landing_target_stream_from_a_video(fc, tmp_path):
+    video = write_video(tmp_path / "scene.avi", frames=60, fps=20.0)
+    cfg = make_config(fc.port, camera__source=video, camera__loop="true",
+                      service__status_file=tmp_path / "status.json")
+    with running(cfg) as svc:
+        got = fc.wait_for("LANDING_TARGET", count=40, timeout=12)
+        assert len(got) >= 40, f"only {len(got)} LANDING_TARGET"
+        t_start = got[10].t
+        time.sleep(1.2)
+        snap_sent = svc.health.targets_sent
+    lts = fc.of_type("LANDING_TARGET", since=t_start)
+    rate = (len(lts) - 1) / (lts[-1].t - lts[0].t)
+    assert 12.0 <= rate <= 21.0, rate  # one per processed frame of a 20 fps video
+    ax, ay = expected_angles()
+    for r in lts:
+        m = r.msg
+        assert r.raw[0] == 0xFD  # MAVLink 2 framing
+        assert (m.get_srcSystem(), m.get_srcComponent()) == (1, 191)
+        assert m.frame == 12 and m.position_valid == 0  # BODY_FRD, angle form
+        assert abs(m.angle_x - ax) < TOL and abs(m.angle_y - ay) < TOL
+        assert m.angle_x > 0 and m.angle_y < 0  # right of and above the image centre
+        assert m.distance == pytest.approx(12.0 / math.cos(math.hypot(m.angle_x, m.angle_y)), rel=0.02)
+    # time_usec is the frame's capture time on the autopilot clock (TIMESYNC converged): not from the
+    # future (beyond the clock estimate's error: the simulated FC polls its socket every 5 ms, which
+    # skews the TIMESYNC offset by up to a few ms), younger than the staleness limit on arrival, and
+    # advancing in whole frame periods
+    synced = [r for r in lts if r.msg.time_usec < 10**11]
+    assert len(synced) >= 10
+    for r in synced:
+        assert -SYNC_ERR_US <= r.fc_us - r.msg.time_usec < 250_000 + 20_000
+    steps = np.diff([r.msg.time_usec for r in synced]) / 50_000.0  # 20 fps
+    assert np.all(steps > 0.5) and np.all(np.abs(steps - np.round(steps)) < 0.4)
+    # identity, telemetry requests and TIMESYNC answers
+    hb = fc.of_type("HEARTBEAT")
+    assert hb and all((h.msg.type, h.msg.autopilot, h.msg.get_srcComponent()) == (18, 8, 191) for h in hb)
+    assert hb[-2].msg.system_status == 4  # ACTIVE while running
+    assert hb[-1].msg.system_status == 7  # POWEROFF: the goodbye heartbeat at stop
+    asked = {int(r.msg.param1) for r in fc.of_type("COMMAND_LONG") if r.msg.command == 511}
+    assert set(TELEMETRY_MESSAGES) <= asked
+    assert any(r.msg.tc1 > 0 for r in fc.of_type("TIMESYNC"))  # we answered its requests
+    assert any(r.msg.tc1 == 0 for r in fc.of_type("TIMESYNC"))  # and sent our own
+    texts = [r.msg.text for r in fc.of_type("STATUSTEXT")]
+    assert "PLD: landing site found" in texts
+    assert snap_sent >= len(lts)
+    status = (tmp_path / "status.json").read_text()
+    assert '"link": "up"' in status and '"backend": "fake"' in status
+
+
+def test_unsafe_scene_stops_messages_within_the_staleness_limit(fc):
+    cam = SwitchableSource(fps=20)
+    with running(make_config(fc.port), source=cam):
+        assert len(fc.wait_for("LANDING_TARGET", count=10, timeout=10)) >= 10
+        cam.set_safe(False)
+        t_switch = time.monotonic()
+        time.sleep(1.5)
+        after = fc.of_type("LANDING_TARGET", since=t_switch)
+        assert all(r.t < t_switch + 0.25 + 0.1 for r in after), [r.t - t_switch for r in after]
+        warn = fc.wait_for("STATUSTEXT", since=t_switch, cond=lambda m: "no safe" in m.text, timeout=3)
+        assert warn and warn[0].msg.severity == 4  # WARNING
+        cam.set_safe(True)  # and back: sending resumes
+        t_back = time.monotonic()
+        assert fc.wait_for("LANDING_TARGET", count=5, since=t_back, timeout=5)
+
+
+def test_autopilot_reboot_rerequests_rates(fc):
+    cam = SwitchableSource(fps=20)
+    with running(make_config(fc.port), source=cam):
+        fc.wait_for("LANDING_TARGET", count=5, timeout=10)
+        first = fc.wait_for("COMMAND_LONG", count=len(TELEMETRY_MESSAGES), cond=lambda m: m.command == 511)
+        assert len(first) >= len(TELEMETRY_MESSAGES)
+        time.sleep(0.3)
+        t_reboot = time.monotonic()
+        fc.reboot()  # time_boot_ms restarts from 0
+        again = fc.wait_for("COMMAND_LONG", count=len(TELEMETRY_MESSAGES), since=t_reboot, timeout=5,
+                            cond=lambda m: m.command == 511)
+        assert {int(r.msg.param1) for r in again} >= set(TELEMETRY_MESSAGES)
+        got = fc.wait_for("LANDING_TARGET", count=5, since=t_reboot + 0.2, timeout=5)
+        assert len(got) >= 5
+        # after the reboot the timestamps follow the autopilot's new clock again
+        late = fc.wait_for("LANDING_TARGET", count=5, since=time.monotonic() + 1.5, timeout=5)
+        assert all(-SYNC_ERR_US <= r.fc_us - r.msg.time_usec < 300_000 for r in late)
+
+
+def test_link_drop_and_return_resumes_sending(fc):
+    cam = SwitchableSource(fps=20)
+    with running(make_config(fc.port), source=cam) as svc:
+        fc.wait_for("LANDING_TARGET", count=5, timeout=10)
+        fc.drop_link(4.0)  # blocks while the autopilot is gone (heartbeat timeout is 3 s)
+        sent_during = svc.health.targets_sent
+        assert svc.link_up() is False
+        t_back = time.monotonic()
+        got = fc.wait_for("LANDING_TARGET", count=5, since=t_back, timeout=6)
+        assert len(got) >= 5
+        again = fc.of_type("COMMAND_LONG", since=t_back)
+        assert any(r.msg.command == 511 for r in again)  # heartbeat gap: rates re-requested
+        assert svc.health.targets_sent > sent_during
+
+
+def test_backend_crash_restarts_while_heartbeats_continue(fc, tmp_path):
+    cam = SwitchableSource(fps=20)
+    recipe = FakeRecipe(mode="crash_once", after=20, marker=str(tmp_path / "crashed"))
+    with running(make_config(fc.port), source=cam, recipes=[recipe]) as svc:
+        fc.wait_for("LANDING_TARGET", count=5, timeout=10)
+        deadline = time.monotonic() + 8
+        while not (tmp_path / "crashed").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        t_crash = time.monotonic()
+        got = fc.wait_for("LANDING_TARGET", count=5, since=t_crash + 0.5, timeout=8)
+        assert len(got) >= 5
+        assert svc.supervisor.restarts == 1 and svc.supervisor.generation == 2
+    hb = fc.of_type("HEARTBEAT", since=t_crash - 2)
+    assert len(hb) >= 3 and _gaps(hb).max() < 1.6
+
+
+def test_repeated_backend_crashes_fall_back_and_announce(fc):
+    cam = SwitchableSource(fps=20)
+    recipes = [FakeRecipe(label="edgetpu", mode="crash", after=1), FakeRecipe(label="litert")]
+    with running(make_config(fc.port, model__max_restarts=2), source=cam, recipes=recipes) as svc:
+        got = fc.wait_for("LANDING_TARGET", count=5, timeout=12)
+        assert len(got) >= 5
+        assert svc.health.backend == "litert"
+        text = fc.wait_for("STATUSTEXT", cond=lambda m: "fallback to litert" in m.text, timeout=3)
+        assert text and text[0].msg.severity == 3  # ERROR: a real fault
+    hb = fc.of_type("HEARTBEAT")
+    assert _gaps(hb).max() < 1.6
+
+
+def test_stuck_backend_is_restarted_by_the_watchdog(fc, tmp_path):
+    cam = SwitchableSource(fps=20)
+    recipe = FakeRecipe(mode="hang_once", after=10, marker=str(tmp_path / "hung"))
+    with running(make_config(fc.port, model__watchdog_s=0.5), source=cam, recipes=[recipe]) as svc:
+        fc.wait_for("LANDING_TARGET", count=5, timeout=10)
+        deadline = time.monotonic() + 8
+        while not (tmp_path / "hung").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        t_hang = time.monotonic()
+        assert len(fc.wait_for("LANDING_TARGET", count=5, since=t_hang + 0.6, timeout=8)) >= 5
+        assert svc.supervisor.restarts == 1

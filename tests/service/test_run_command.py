@@ -1,0 +1,147 @@
+"""`payload run` and `payload config` as a user runs them: real model, subprocess, SIGTERM, bad input."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import pytest
+from conftest import make_config, running
+from svc_fakes import SwitchableSource, write_video
+
+from payload.model.metadata import load_metadata
+from payload.service.inference import BackendSpec
+
+ROOT = Path(__file__).resolve().parents[2]
+FIXTURE = ROOT / "tests" / "fixtures" / "models" / "unet_3stage.tflite"
+PAYLOAD = [sys.executable, "-m", "payload"]
+
+
+def _run(*args: str, timeout: float = 30) -> subprocess.CompletedProcess:
+    return subprocess.run([*PAYLOAD, *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+@pytest.mark.skipif(not FIXTURE.exists(), reason="fixture model not built (python -m tools.model.fixtures)")
+def test_real_numpy_backend_end_to_end(fc):
+    """The real reader/executor in the worker, the real Perception: frames processed, MAVLink invariants."""
+    cam = SwitchableSource(fps=5)
+    cfg = make_config(fc.port, mavlink__max_target_age_ms=5000, model__watchdog_s=10)
+    with running(cfg, source=cam, recipes=[BackendSpec(str(FIXTURE), "numpy")],
+                 meta=load_metadata(FIXTURE)) as svc:
+        deadline = time.monotonic() + 12
+        while svc.health.processed < 3 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert svc.health.processed >= 3
+        assert svc.health.backend == "numpy" and svc.health.verdict in ("safe", "unsafe")
+    # an untrained fixture decides whatever it decides; whatever it sent must be well-formed
+    for r in fc.of_type("LANDING_TARGET"):
+        assert r.raw[0] == 0xFD and r.msg.frame == 12 and r.msg.get_srcComponent() == 191
+    assert len(fc.of_type("HEARTBEAT")) >= 2
+
+
+@pytest.mark.skipif(not FIXTURE.exists(), reason="fixture model not built (python -m tools.model.fixtures)")
+def test_sigterm_stops_payload_run_within_two_seconds(fc, tmp_path):
+    video = write_video(tmp_path / "v.avi", frames=40, fps=10.0)
+    status = tmp_path / "status.json"
+    proc = subprocess.Popen(
+        [*PAYLOAD, "run", "--source", str(video), "--loop", "--mavlink", f"udpout:127.0.0.1:{fc.port}",
+         "--model", str(FIXTURE), "--backend", "numpy", "--status-file", str(status),
+         "--set", "service.status_period_s=0.5"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    try:
+        deadline = time.monotonic() + 12
+        while not (status.exists() and fc.of_type("HEARTBEAT")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert status.exists(), "service never wrote its status"
+        time.sleep(0.5)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=5)
+        elapsed = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    out = proc.stdout.read()
+    assert rc == 0, out
+    assert elapsed < 2.0, elapsed
+    assert "Traceback" not in out
+    hb = fc.of_type("HEARTBEAT")
+    assert hb[0].msg.type == 18
+
+
+def _cpu_s(pid: int) -> float:
+    """utime + stime of a process in seconds (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def test_run_bad_config_is_one_line_exit_2(tmp_path):
+    r = _run("run", "--source", "x.mp4", "--set", "camera.hfov_deg=wide")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert "camera.hfov_deg" in r.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[mavlink]\nframe = \"BODY_NED\"\n")
+    r = _run("run", "--config", str(bad), "--source", "x.mp4")
+    assert r.returncode == 2 and "mavlink.frame" in r.stderr
+    r = _run("run", "--source", "x.mp4", "--mavlink", "bluetooth")
+    assert r.returncode == 2 and "bluetooth" in r.stderr
+    r = _run("run")
+    assert r.returncode == 2 and "camera.source" in r.stderr
+    r = _run("run", "--source", "x.mp4", "--model", str(tmp_path / "none.tflite"))
+    assert r.returncode == 2 and "none.tflite" in r.stderr
+
+
+def test_run_keeps_going_without_camera_or_autopilot(tmp_path):
+    """A missing camera and a dead serial port degrade (one-line logs) and retry; they do not exit."""
+    model = FIXTURE if FIXTURE.exists() else ROOT / "models" / "landing_unet.tflite"
+    proc = subprocess.Popen(
+        [*PAYLOAD, "run", "--source", "/dev/video99", "--mavlink", "/dev/ttyNOPE0:921600",
+         "--model", str(model), "--backend", "numpy", "--set", "service.status_period_s=0.5"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    try:
+        time.sleep(2.5)  # past start-up (imports, the worker's warm-up)
+        assert proc.poll() is None, proc.stdout.read()
+        cpu0 = _cpu_s(proc.pid)
+        time.sleep(2.0)
+        idle = (_cpu_s(proc.pid) - cpu0) / 2.0
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(timeout=5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    out = proc.stdout.read()
+    assert rc == 0, out
+    assert "/dev/video99" in out and "/dev/ttyNOPE0" in out
+    assert "Traceback" not in out
+    assert idle < 0.05, f"idle CPU {idle:.1%} with no camera and no autopilot"
+
+
+def test_config_default_is_valid_commented_toml(tmp_path):
+    r = _run("config", "--default")
+    assert r.returncode == 0
+    data = tomllib.loads(r.stdout)
+    assert data["mavlink"]["source_component"] == 191 and data["mavlink"]["frame"] == "BODY_FRD"
+    assert "# " in r.stdout
+    path = tmp_path / "p.toml"
+    path.write_text(r.stdout)
+    ok = _run("config", "--check", str(path))
+    assert ok.returncode == 0 and "ok" in ok.stdout
+
+
+def test_config_check_reports_the_bad_key(tmp_path):
+    path = tmp_path / "p.toml"
+    path.write_text("[camera]\nhfov = 60\n")
+    r = _run("config", "--check", str(path))
+    assert r.returncode == 2 and "camera.hfov" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_example_config_in_systemd_is_valid():
+    r = _run("config", "--check", str(ROOT / "systemd" / "payload.toml"))
+    assert r.returncode == 0, r.stderr

@@ -1,0 +1,183 @@
+"""Geometry: the spec's sanity cases, exact-ray angles (not linear FOV), round trips at 1e-9."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from payload import geometry as g
+
+DOWN = math.radians(-90.0)
+ANG = st.floats(-math.pi / 2 + 0.05, math.pi / 2 - 0.05)
+YAW = st.floats(-math.pi, math.pi)
+
+
+def _intr(dist=()):
+    return g.make_intrinsics(640, 480, hfov_deg=80.0, distortion=dist)
+
+
+def _body_ray(intr, u, v, r_bm=None):
+    r_bm = g.body_from_mount_fixed(0.0, DOWN, 0.0) if r_bm is None else r_bm
+    return r_bm @ g.mount_ray_for_pixel(intr, u, v)
+
+
+def test_straight_down_right_of_centre_is_body_right_and_angle_x_positive():
+    intr = _intr()
+    r = _body_ray(intr, 400.0, 240.0)
+    assert r[1] > 0 and abs(r[0]) < 1e-12 and r[2] > 0
+    ax, ay = g.angles_from_ray(r)
+    assert ax > 0 and abs(ay) < 1e-12
+
+
+def test_straight_down_above_centre_is_body_forward_and_angle_y_negative():
+    intr = _intr()
+    r = _body_ray(intr, 320.0, 100.0)
+    assert r[0] > 0 and abs(r[1]) < 1e-12
+    ax, ay = g.angles_from_ray(r)
+    assert ay < 0 and abs(ax) < 1e-12
+
+
+def test_centre_pixel_straight_down_is_zero_angles():
+    intr = _intr()
+    ax, ay = g.angles_from_ray(_body_ray(intr, intr.cx, intr.cy))
+    assert abs(ax) < 1e-12 and abs(ay) < 1e-12
+
+
+def test_exact_ray_not_linear_fov_shortcut():
+    intr = _intr()
+    u = intr.cx + 0.5 * intr.width / 2  # half of the half-width
+    ax, _ = g.angles_from_ray(_body_ray(intr, u, intr.cy))
+    assert ax == pytest.approx(math.atan(0.5 * math.tan(math.radians(40.0))), abs=1e-12)
+    linear = 0.5 * math.radians(40.0)
+    assert abs(math.degrees(ax - linear)) > 2.0  # the spec's -2.76 deg error at HFOV 80
+
+
+def test_forward_looking_camera_target_ahead_is_not_below():
+    r_bm = g.body_from_mount_fixed(0.0, 0.0, 0.0)
+    r = _body_ray(_intr(), 320.0, 100.0, r_bm)  # above the horizon
+    with pytest.raises(ValueError):
+        g.angles_from_ray(r)
+
+
+def test_fov_intrinsics():
+    intr = g.make_intrinsics(640, 480, hfov_deg=90.0)
+    assert intr.fx == pytest.approx(320.0) and intr.fy == pytest.approx(320.0)
+    assert (intr.cx, intr.cy) == (320.0, 240.0)
+    with pytest.raises(ValueError):
+        g.make_intrinsics(640, 480)
+    with pytest.raises(ValueError):
+        g.make_intrinsics(640, 480, hfov_deg=90.0, distortion=[0.1])
+
+
+def test_scale_intrinsics_keeps_the_ray():
+    intr = g.make_intrinsics(640, 480, fx=500, fy=510, cx=300, cy=250)
+    half = g.scale_intrinsics(intr, 320, 240)
+    np.testing.assert_allclose(g.pixel_to_ray(intr, 100, 50), g.pixel_to_ray(half, 50, 25), atol=1e-12)
+
+
+def test_distortion_is_undistorted():
+    dist = (-0.2, 0.05, 0.001, -0.001, 0.0)
+    intr = _intr(dist)
+    plain = _intr()
+    ray = np.array([0.3, -0.2, 1.0])
+    u, v = g.ray_to_pixel(intr, ray)
+    assert (u, v) != pytest.approx(g.ray_to_pixel(plain, ray))
+    np.testing.assert_allclose(g.pixel_to_ray(intr, u, v), ray, atol=1e-9)
+
+
+def test_slant_distance():
+    assert g.slant_distance([0, 0, 1], 10.0) == pytest.approx(10.0)
+    assert g.slant_distance([1, 0, 1], 10.0) == pytest.approx(10.0 * math.sqrt(2))
+    assert g.slant_distance([1, 0, -1], 10.0) == math.inf
+
+
+def test_gimbal_stabilised_equals_fixed_when_vehicle_level():
+    fixed = g.body_from_mount_fixed(0.1, -1.2, 0.3)
+    gim = g.body_from_mount_gimbal(0.1, -1.2, 0.3, 0.0, 0.0, 0.7)
+    np.testing.assert_allclose(fixed, gim, atol=1e-12)
+
+
+def test_gimbal_straight_down_vehicle_tilted_still_looks_down_in_ned():
+    # horizon-referenced gimbal at -90 deg: the centre ray is earth-down whatever the vehicle does
+    r_bm = g.body_from_mount_gimbal(0.0, DOWN, 0.0, 0.2, -0.1, 1.0)
+    r_b = r_bm @ g.mount_ray_for_pixel(_intr(), 320.0, 240.0)
+    np.testing.assert_allclose(g.unit(g.body_to_ned(r_b, 0.2, -0.1, 1.0)), [0, 0, 1], atol=1e-12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(u=st.floats(0, 639), v=st.floats(0, 479))
+def test_pixel_ray_round_trip(u, v):
+    intr = _intr()
+    uu, vv = g.pixel_for_mount_ray(intr, g.mount_ray_for_pixel(intr, u, v))
+    assert abs(uu - u) < 1e-9 and abs(vv - v) < 1e-9
+
+
+@settings(max_examples=100, deadline=None)
+@given(u=st.floats(40, 600), v=st.floats(40, 440))
+def test_distorted_pixel_ray_round_trip(u, v):
+    intr = _intr((-0.1, 0.02, 0.0005, -0.0005, 0.0))
+    uu, vv = g.ray_to_pixel(intr, g.pixel_to_ray(intr, u, v))
+    assert abs(uu - u) < 1e-9 and abs(vv - v) < 1e-9
+
+
+@settings(max_examples=200, deadline=None)
+@given(roll=ANG, pitch=ANG, yaw=YAW)
+def test_rpy_round_trip(roll, pitch, yaw):
+    r = g.rotation_rpy(roll, pitch, yaw)
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    back = g.rpy_from_rotation(r)
+    np.testing.assert_allclose(g.rotation_rpy(*back), r, atol=1e-9)
+    assert abs(back[0] - roll) < 1e-9 and abs(back[1] - pitch) < 1e-9
+    assert abs(math.remainder(back[2] - yaw, 2 * math.pi)) < 1e-9
+
+
+@settings(max_examples=200, deadline=None)
+@given(roll=ANG, pitch=ANG, yaw=YAW)
+def test_quaternion_round_trip(roll, pitch, yaw):
+    r = g.rotation_rpy(roll, pitch, yaw)
+    q = g.rotation_to_quaternion(r)
+    np.testing.assert_allclose(g.quaternion_to_rotation(q), r, atol=1e-9)
+
+
+def test_quaternion_known_values():
+    np.testing.assert_allclose(g.quaternion_to_rotation((1, 0, 0, 0)), np.eye(3))
+    c = math.cos(math.pi / 4)
+    np.testing.assert_allclose(g.quaternion_to_rotation((c, 0, -c, 0)), g.rot_y(-math.pi / 2), atol=1e-12)
+    with pytest.raises(ValueError):
+        g.quaternion_to_rotation((0, 0, 0, 0))
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    u=st.floats(0, 639), v=st.floats(0, 479),
+    g_roll=st.floats(-0.3, 0.3), g_pitch=st.floats(-1.57, -1.0), g_yaw=st.floats(-0.5, 0.5),
+    roll=st.floats(-0.4, 0.4), pitch=st.floats(-0.4, 0.4), yaw=YAW,
+)
+def test_pixel_to_angles_round_trip_through_body_and_frames(u, v, g_roll, g_pitch, g_yaw, roll, pitch, yaw):
+    intr = _intr()
+    r_m = g.mount_ray_for_pixel(intr, u, v)
+    r_bm = g.body_from_mount_gimbal(g_roll, g_pitch, g_yaw, roll, pitch, yaw)
+    r_b = r_bm @ r_m
+    if r_b[2] <= 0.05:
+        return
+    ax, ay = g.angles_from_ray(r_b)
+    los = g.ray_from_angles(ax, ay)
+    np.testing.assert_allclose(g.unit(los), g.unit(r_b), atol=1e-9)  # exactly the autopilot's LOS
+    tx, ty = g.tangents_from_ray(r_b)
+    np.testing.assert_allclose(g.unit(g.ray_from_tangents(tx, ty)), g.unit(r_b), atol=1e-9)
+    # and back to the pixel
+    r_m_back = r_bm.T @ los
+    uu, vv = g.pixel_for_mount_ray(intr, r_m_back)
+    assert abs(uu - u) < 1e-9 and abs(vv - v) < 1e-9
+    # body <-> local FRD <-> NED
+    r_l = g.body_to_local_frd(r_b, roll, pitch)
+    np.testing.assert_allclose(g.local_frd_to_body(r_l, roll, pitch), r_b, atol=1e-9)
+    np.testing.assert_allclose(g.rot_z(yaw) @ r_l, g.body_to_ned(r_b, roll, pitch, yaw), atol=1e-9)
+    np.testing.assert_allclose(g.ned_to_body(g.body_to_ned(r_b, roll, pitch, yaw), roll, pitch, yaw), r_b,
+                               atol=1e-9)
+    # LOCAL_FRD straight from the gimbal agrees with levelling the body ray
+    np.testing.assert_allclose(g.local_frd_from_gimbal(g_roll, g_pitch, g_yaw) @ r_m, r_l, atol=1e-9)

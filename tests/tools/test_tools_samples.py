@@ -1,0 +1,76 @@
+"""Reading data set directories (the dataset tool's layout) without TensorFlow."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from tools.model import samples as ds
+from tools.model.synthetic import structured_images, toy_mask, write_toy_dataset
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    return write_toy_dataset(tmp_path_factory.mktemp("toy"), {"train": 3, "test": 2, "representative": 1}, 32)
+
+
+def test_loads_every_split(toy):
+    samples = ds.load_samples(toy)
+    assert ds.summary(samples) == {"train": 3, "test": 2, "representative": 1}
+    for s in samples:
+        assert s.image.is_file() and s.mask.is_file()
+    assert len(ds.split(samples, "test")) == 2
+
+
+def test_index_json_and_bare_file_names(tmp_path, toy):
+    rows = [{"image": "train_0000.png", "mask": "train_0000.png", "split": "train"}]
+    for sub in ("images", "masks"):
+        (tmp_path / sub).mkdir()
+        (tmp_path / sub / "train_0000.png").write_bytes((toy / sub / "train_0000.png").read_bytes())
+    (tmp_path / "index.json").write_text(json.dumps({"samples": rows}))
+    (s,) = ds.load_samples(tmp_path)
+    assert s.image == tmp_path / "images" / "train_0000.png"
+    assert s.mask == tmp_path / "masks" / "train_0000.png"
+
+
+def test_missing_index_says_how_to_build_one(tmp_path):
+    with pytest.raises(ds.DatasetError, match=r"tools\.dataset build"):
+        ds.load_samples(tmp_path)
+
+
+def test_unknown_split_is_rejected(tmp_path):
+    (tmp_path / "index.csv").write_text("image,mask,split\na.png,a.png,validation\n")
+    with pytest.raises(ds.DatasetError, match="validation"):
+        ds.load_samples(tmp_path)
+
+
+def test_empty_split_is_an_error(toy):
+    samples = [s for s in ds.load_samples(toy) if s.split != "test"]
+    with pytest.raises(ds.DatasetError, match="test"):
+        ds.split(samples, "test")
+
+
+def test_mask_rule_is_the_authors(tmp_path):
+    """(127, 255] is safe, [0, 127] is not (peers-and-limits §1.4)."""
+    m = np.array([[0, 127, 128, 255]], np.uint8)
+    cv2.imwrite(str(tmp_path / "m.png"), m)
+    assert ds.read_mask(tmp_path / "m.png").tolist() == [[False, False, True, True]]
+
+
+def test_fit_to_keeps_masks_binary():
+    mask = toy_mask(structured_images(1, 64, 64, seed=3)[0]) > 127
+    small = ds.fit_to(mask, 32, 48, nearest=True)
+    assert small.dtype == bool and small.shape == (32, 48)
+    assert ds.fit_to(mask, 64, 64) is mask
+
+
+def test_structured_images_are_reproducible_and_not_noise():
+    a, b = structured_images(2, 64, 64, seed=1), structured_images(2, 64, 64, seed=1)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    img = a[0].astype(np.float32)
+    # Neighbouring pixels correlate strongly in structured images (white noise: ~0).
+    corr = np.corrcoef(img[:, :-1].ravel(), img[:, 1:].ravel())[0, 1]
+    assert corr > 0.5

@@ -1,0 +1,124 @@
+"""TensorFlow-dependent checks of the model tools (skipped where TensorFlow is not installed, as in CI)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+
+import numpy as np
+import pytest
+
+tf = pytest.importorskip("tensorflow")
+
+from payload.model.metadata import load_metadata  # noqa: E402
+from tools.model.meta import INPUT_OFFSET, INPUT_SCALE  # noqa: E402
+from tools.model.quantize import quantize_keras, representative_from_images  # noqa: E402
+from tools.model.synthetic import structured_images, write_toy_dataset  # noqa: E402
+from tools.model.unet import PRESETS, build_unet, count_params, preset  # noqa: E402
+
+litert = pytest.importorskip("ai_edge_litert.interpreter")
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_preset_shapes_and_params(name):
+    spec = PRESETS[name]
+    model = build_unet(spec, seed=0)
+    assert tuple(model.inputs[0].shape) == (1, spec.height, spec.width, 1)
+    assert tuple(model.outputs[0].shape) == (1, spec.height, spec.width, spec.classes)
+    assert model.count_params() == count_params(spec)
+    prelus = [layer for layer in model.layers if layer.__class__.__name__ == "PReLU"]
+    assert prelus and all(not p.trainable for p in prelus)
+    assert all(w.shape[:2] == (1, 1) for p in prelus for w in p.weights)  # shared over H and W
+    assert not any("BatchNormalization" in layer.__class__.__name__ for layer in model.layers)
+
+
+def test_softmax_head_sums_to_one():
+    spec = preset("3stage", height=32, width=32)
+    y = np.asarray(build_unet(spec, seed=1)(np.random.default_rng(0).random((1, 32, 32, 1), np.float32)))
+    np.testing.assert_allclose(y.sum(-1), 1.0, rtol=1e-5)
+
+
+def test_tiny_conversion_is_full_integer_and_bit_exact(tmp_path):
+    from tools.model.verify import emulator_vs_reference
+
+    spec = preset("3stage", height=32, width=48, alpha=0.2)
+    images = structured_images(6, 32, 48, seed=2)
+    buf = quantize_keras(build_unet(spec, seed=3), representative_from_images(images, INPUT_SCALE, INPUT_OFFSET))
+    path = tmp_path / "tiny.tflite"
+    path.write_bytes(buf)
+    it = litert.Interpreter(model_path=str(path), experimental_op_resolver_type=litert.OpResolverType.BUILTIN_REF)
+    it.allocate_tensors()
+    ops = {d["op_name"] for d in it._get_ops_details()}
+    assert ops == {"QUANTIZE", "CONV_2D", "PRELU", "MAX_POOL_2D", "TRANSPOSE_CONV", "CONCATENATION", "SOFTMAX"}
+    (inp,), (out,) = it.get_input_details(), it.get_output_details()
+    assert inp["dtype"] == np.uint8 and out["dtype"] == np.uint8
+    assert list(inp["shape"]) == [1, 32, 48, 1]
+    assert inp["quantization"][0] == pytest.approx(1 / 255) and inp["quantization"][1] == 0
+    assert emulator_vs_reference(path, structured_images(2, 32, 48, seed=4)).exact
+
+
+def test_quantize_refuses_dynamic_batch():
+    import dataclasses
+
+    model = build_unet(dataclasses.replace(preset("3stage", height=32, width=32), batch_size=None))
+    with pytest.raises(ValueError, match="batch 1"):
+        quantize_keras(model, representative_from_images([], INPUT_SCALE, INPUT_OFFSET))
+
+
+def test_resize_input_keeps_the_function():
+    import dataclasses
+
+    from tools.model.convert import resize_input
+
+    small = build_unet(dataclasses.replace(preset("3stage", height=32, width=32), batch_size=None), seed=5)
+    big = resize_input(small, 64, 96)
+    assert tuple(big.inputs[0].shape) == (1, 64, 96, 1)
+    direct = build_unet(preset("3stage", height=64, width=96), seed=6)
+    direct.set_weights(small.get_weights())
+    x = np.random.default_rng(1).random((1, 64, 96, 1), np.float32)
+    np.testing.assert_allclose(np.asarray(big(x)), np.asarray(direct(x)), atol=1e-6)
+
+
+def _train_args(data, out, epochs):
+    from tools.model import train
+
+    p = argparse.ArgumentParser()
+    train.add_arguments(p)
+    args = p.parse_args([str(data), "--out", str(out), "--preset", "3stage", "--crop", "32", "--batch", "2",
+                         "--epochs", str(epochs), "--runs", "2", "--lr", "1e-3", "--alpha", "0.1"])
+    args.argv = []
+    return args
+
+
+@pytest.mark.slow
+def test_train_resume_convert_pipeline(tmp_path):
+    from tools.model import convert, train
+
+    data = write_toy_dataset(tmp_path / "data", {"train": 6, "test": 2, "representative": 2}, 64, seed=1)
+    out = tmp_path / "train"
+    assert train.main(_train_args(data, out, epochs=1)) == 0
+    assert train.main(_train_args(data, out, epochs=2)) == 0  # resumes each run for one more epoch
+    for run in ("run0", "run1"):
+        with (out / run / "log.csv").open() as fh:
+            assert [r["epoch"] for r in csv.DictReader(fh)] == ["0", "1"]
+        assert (out / run / "curves.png").stat().st_size > 1000
+    record = json.loads((out / "best.train.json").read_text())
+    losses = record["metrics"]["runs"]
+    assert record["metrics"]["test_loss"] == min(losses.values())
+    assert record["normalization"]["input_scale"] == pytest.approx(1 / 255)
+    assert record["crop"] == [32, 32] and record["data"]["counts"]["train"] == 6
+
+    p = argparse.ArgumentParser()
+    convert.add_arguments(p)
+    tflite = tmp_path / "m.tflite"
+    cargs = p.parse_args([str(out / "best.keras"), "--data", str(data), "--out", str(tflite), "--size", "64", "64"])
+    cargs.argv = []
+    assert convert.main(cargs) == 0
+    meta = load_metadata(tflite)
+    assert (meta.input_height, meta.input_width, meta.classes) == (64, 64, ("danger", "safe"))
+    checks = meta.extra["checks"]
+    assert checks["emulator_vs_builtin_ref"]["exact"] is True
+    assert 0.0 <= checks["test_split"]["int8_vs_float"] <= 1.0 and checks["test_split"]["images"] == 2
+    assert checks["edgetpu"]["first_cpu_op"] == "SOFTMAX"
+    assert "trained on 32x32 crops" in meta.extra["note"]

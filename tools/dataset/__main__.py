@@ -1,0 +1,272 @@
+"""`python -m tools.dataset {build,label,videos,sites,sample}`: synthetic landing-site data sets."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shlex
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+from .augment import AugmentOptions
+from .camera import CameraOptions
+from .features import FeatureOptions
+from .labels import LabelOptions
+from .scene import LabelledScene, SurveyOptions, SurveySlices, procedural_scene
+from .terrain import TerrainOptions
+
+PROG = "python -m tools.dataset"
+
+
+def _fmt() -> type[argparse.HelpFormatter]:
+    return argparse.ArgumentDefaultsHelpFormatter
+
+
+def _add_scene_args(p: argparse.ArgumentParser) -> None:
+    """Label rules, survey handling and procedural terrain options shared by every subcommand."""
+    g = p.add_argument_group("labels (the paper's geometric rules)")
+    g.add_argument("--verticality-max", type=float, default=0.01, help="unsafe above this 1-|n_z|")
+    g.add_argument("--variation-max", type=float, default=0.002, help="unsafe above this surface variation")
+    g.add_argument("--verticality-radius", type=float, default=0.5, help="normal/verticality radius, m")
+    g.add_argument("--variation-radius", type=float, default=2.0, help="surface-variation radius, m")
+    g.add_argument("--sigma", type=float, default=2.0, help="Gaussian smoothing of the label, m (0: none)")
+    g.add_argument("--label-spacing", type=float, default=0.25, help="spacing of labelled surface points, m")
+    g.add_argument("--safe-level", type=float, default=0.5, help="smoothed label above this is safe")
+    g.add_argument("--plain-smoothing", action="store_true",
+                   help="the paper's plain smoothing: may turn thin unsafe objects safe (default keeps them)")  # fmt: skip
+    g = p.add_argument_group("surveys")
+    g.add_argument("--unsafe-class", type=int, action="append", default=None,
+                   help="LAS class forced unsafe; repeat for several (default: 9, water)")  # fmt: skip
+    g.add_argument("--polygons", type=Path, default=None,
+                   help='JSON file {"unsafe": [[[x, y], ...], ...]} of unsafe areas (survey coordinates)')  # fmt: skip
+    g.add_argument("--chunk", type=float, default=80.0, help="slice large surveys into squares of this side, m")
+    g.add_argument("--max-edge", type=float, default=None,
+                   help="drop Delaunay triangles with a longer edge, m (default: 5x the median edge)")  # fmt: skip
+    g.add_argument("--units-per-metre", type=float, default=None,
+                   help="coordinate units per metre (default: from the LAS GeoKeys, else 1)")  # fmt: skip
+    g = p.add_argument_group("procedural terrain (used when no survey is given)")
+    g.add_argument("--terrain-size", type=float, default=128.0, help="side of the procedural world, m")
+    g.add_argument("--terrain-spacing", type=float, default=0.125, help="height-field grid spacing, m")
+
+
+def _add_camera_args(p: argparse.ArgumentParser, width: int, height: int) -> None:
+    g = p.add_argument_group("camera")
+    g.add_argument("--width", type=int, default=width, help="image width, px")
+    g.add_argument("--height", type=int, default=height, help="image height, px")
+    g.add_argument("--hfov", type=float, default=65.0, help="horizontal field of view, degrees")
+
+
+def _options(args: argparse.Namespace) -> tuple[LabelOptions, FeatureOptions, SurveyOptions, TerrainOptions]:
+    labels = LabelOptions(
+        verticality_max=args.verticality_max, variation_max=args.variation_max, sigma_m=args.sigma,
+        label_spacing_m=args.label_spacing, safe_level=args.safe_level,
+        keep_hard_unsafe=not args.plain_smoothing,
+    )  # fmt: skip
+    features = FeatureOptions(verticality_radius=args.verticality_radius, variation_radius=args.variation_radius)
+    survey = SurveyOptions(
+        unsafe_classes=tuple(args.unsafe_class) if args.unsafe_class is not None else (9,),
+        polygons=args.polygons, chunk_m=args.chunk, max_edge_m=args.max_edge,
+        units_per_metre=args.units_per_metre,
+    )  # fmt: skip
+    terrain = TerrainOptions(size_m=args.terrain_size, spacing_m=args.terrain_spacing)
+    return labels, features, survey, terrain
+
+
+def scene_plan(args: argparse.Namespace, count: int, per_scene: int) -> Iterator[tuple[LabelledScene, int]]:
+    """(scene, images from it) pairs adding up to `count`: surveys' chunks share the images evenly,
+    else one procedural terrain per `per_scene` images (seeds seed*1000 + k)."""
+    labels, features, survey, terrain = _options(args)
+    if args.surveys:
+        slices = [SurveySlices(p, survey, labels, features, args.seed) for p in args.surveys]
+        total = sum(len(s) for s in slices)
+        if total == 0:
+            raise ValueError("no survey has enough points to render")
+        done = k = 0
+        for s in slices:
+            for scene in s:
+                n = (count - done) // (total - k)
+                k += 1
+                done += n
+                yield scene, n
+        return
+    n_scenes = max(1, math.ceil(count / per_scene))
+    done = 0
+    for k in range(n_scenes):
+        n = (count - done) // (n_scenes - k)
+        done += n
+        yield procedural_scene(args.seed * 1000 + k, terrain, labels, features), n
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    from .dataset import BuildOptions, build
+
+    if args.count < 1:
+        raise ValueError("--count must be at least 1")
+    cam = CameraOptions(
+        width=args.width, height=args.height, hfov_deg=args.hfov, min_height_m=args.min_height,
+        max_height_m=args.max_height, max_deflection_deg=args.max_deflection,
+    )  # fmt: skip
+    opts = BuildOptions(
+        count=args.count, seed=args.seed, test_fraction=args.test_fraction,
+        representative_fraction=args.representative_fraction, augment=not args.no_augment,
+        safe_level=args.safe_level, camera=cam, photometric=AugmentOptions(),
+    )  # fmt: skip
+    command = shlex.join([PROG, *sys.argv[1:]])
+    rows = build(args.out, scene_plan(args, args.count, args.images_per_scene), opts, command)
+    safe = sum(r["safe_fraction"] for r in rows) / len(rows)
+    print(f"wrote {len(rows)} image/mask pairs to {args.out} (mean safe fraction {safe:.2f})")
+    return 0
+
+
+def cmd_label(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .labels import LabelledPoints
+
+    labels, features, survey, _ = _options(args)
+    slices = SurveySlices(args.survey, survey, labels, features, args.seed)
+    parts = list(slices)
+    if not parts:
+        raise ValueError(f"{args.survey}: not enough points to label")
+    merged = LabelledPoints(*(np.concatenate([getattr(s.points, f) for s in parts]) for f in vars(parts[0].points)))
+    merged.save(args.out, slices.origin)
+    print(
+        f"wrote {len(merged.xyz)} labelled points to {args.out} "
+        f"(safe fraction {merged.label.mean():.3f}, {len(parts)} chunk(s))"
+    )
+    return 0
+
+
+def cmd_sites(args: argparse.Namespace) -> int:
+    from .videos import pick_sites, write_sites
+
+    labels, features, survey, terrain = _options(args)
+    scene = _single_scene(args, labels, features, survey, terrain)
+    sites = pick_sites(scene, args.count, args.radius, args.seed, args.safe_level)
+    write_sites(args.out, sites)
+    print(f"wrote {len(sites)} sites to {args.out}")
+    return 0
+
+
+def cmd_videos(args: argparse.Namespace) -> int:
+    from .videos import FlightOptions, pick_sites, read_sites, render_videos
+
+    labels, features, survey, terrain = _options(args)
+    scene = _single_scene(args, labels, features, survey, terrain)
+    if args.sites is not None:
+        sites = read_sites(args.sites)
+    else:
+        sites = pick_sites(scene, args.count, args.radius, args.seed, args.safe_level)
+    flight = FlightOptions(
+        seconds=args.seconds, fps=args.fps, width=args.width, height=args.height, hfov_deg=args.hfov,
+        min_distance_m=args.min_distance, max_distance_m=args.max_distance,
+        min_tilt_deg=args.min_tilt, max_tilt_deg=args.max_tilt,
+    )  # fmt: skip
+    manifest = render_videos(scene, sites, args.out, flight, args.seed, args.safe_level)
+    print(f"wrote {len(sites)} videos and {manifest}")
+    return 0
+
+
+def cmd_sample(args: argparse.Namespace) -> int:
+    from .videos import FlightOptions, render_sample
+
+    labels, features, survey, terrain = _options(args)
+    scene = procedural_scene(args.seed, terrain, labels, features)
+    flight = FlightOptions(seconds=args.seconds, fps=args.fps, width=args.width, height=args.height, hfov_deg=args.hfov)
+    command = shlex.join([PROG, *sys.argv[1:]])
+    info = render_sample(scene, args.out, flight, args.altitude, args.square, command, args.seed)
+    print(f"wrote {args.out} ({info['frames']} frames) and {Path(args.out).with_suffix('.json')}")
+    return 0
+
+
+def _single_scene(args, labels, features, survey, terrain) -> LabelledScene:
+    """The first chunk of the first survey, or the procedural terrain for --seed."""
+    if args.surveys:
+        for scene in SurveySlices(args.surveys[0], survey, labels, features, args.seed):
+            return scene
+        raise ValueError(f"{args.surveys[0]}: not enough points")
+    return procedural_scene(args.seed, terrain, labels, features)
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=_fmt())
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("build", formatter_class=_fmt(),
+                       help="render an image/mask data set (no survey: the procedural terrain)")  # fmt: skip
+    p.add_argument("surveys", nargs="*", type=Path, metavar="SURVEY", help="LAS/LAZ/PLY/OBJ surveys")
+    p.add_argument("--out", type=Path, required=True, help="output folder (images/, masks/, index.csv)")
+    p.add_argument("--count", type=int, default=100, help="number of image/mask pairs")
+    p.add_argument("--seed", type=int, default=0, help="seed of everything random (same seed: same data set)")
+    p.add_argument("--images-per-scene", type=int, default=250,
+                   help="procedural terrain: a new terrain after this many images")  # fmt: skip
+    p.add_argument("--test-fraction", type=float, default=0.15, help="share of images in the test split")
+    p.add_argument("--representative-fraction", type=float, default=0.05,
+                   help="share of images in the representative (quantisation calibration) split")  # fmt: skip
+    p.add_argument("--min-height", type=float, default=5.0, help="camera height above the aimed point, m")
+    p.add_argument("--max-height", type=float, default=45.0, help="camera height above the aimed point, m")
+    p.add_argument("--max-deflection", type=float, default=45.0, help="largest angle from nadir, degrees")
+    p.add_argument("--no-augment", action="store_true", help="no brightness/contrast/blur/noise augmentation")
+    _add_camera_args(p, 512, 512)
+    _add_scene_args(p)
+    p.set_defaults(func=cmd_build)
+
+    p = sub.add_parser("label", formatter_class=_fmt(), help="write labelled survey points (npz)")
+    p.add_argument("survey", type=Path, metavar="SURVEY", help="LAS/LAZ/PLY/OBJ survey")
+    p.add_argument("--out", type=Path, required=True,
+                   help="POINTS.npz with xyz, verticality, surface_variation, override, label (1 = safe)")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="seed of the surface resampling")
+    _add_scene_args(p)
+    p.set_defaults(func=cmd_label)
+
+    for name, helptext in (("sites", "pick N safe and N unsafe validation sites"),
+                           ("videos", "render validation flights holding a site at the image centre")):  # fmt: skip
+        p = sub.add_parser(name, formatter_class=_fmt(), help=helptext)
+        p.add_argument("surveys", nargs="*", type=Path, metavar="SURVEY",
+                       help="survey (its first chunk); none: the procedural terrain for --seed")  # fmt: skip
+        p.add_argument("--out", type=Path, required=True,
+                       help="sites CSV" if name == "sites" else "folder for the MP4s and manifest.csv")  # fmt: skip
+        p.add_argument("--count", type=int, default=5, help="number of safe and of unsafe sites (each)")
+        p.add_argument("--radius", type=float, default=1.5, help="site radius, m (the label must hold over it)")
+        p.add_argument("--seed", type=int, default=0, help="seed of the terrain, sites and flights")
+        if name == "videos":
+            p.add_argument("--sites", type=Path, default=None, help="sites CSV from `sites` (default: pick)")
+            p.add_argument("--seconds", type=float, default=10.0, help="flight length, s")
+            p.add_argument("--fps", type=float, default=10.0, help="frames per second")
+            p.add_argument("--min-distance", type=float, default=5.0, help="camera-to-site distance, m")
+            p.add_argument("--max-distance", type=float, default=20.0, help="camera-to-site distance, m")
+            p.add_argument("--min-tilt", type=float, default=45.0, help="camera tilt below horizon, degrees")
+            p.add_argument("--max-tilt", type=float, default=90.0, help="camera tilt below horizon, degrees")
+            _add_camera_args(p, 640, 480)
+        _add_scene_args(p)
+        p.set_defaults(func=cmd_sites if name == "sites" else cmd_videos)
+
+    p = sub.add_parser("sample", formatter_class=_fmt(),
+                       help="render the bundled sample flight (payload/data/sample.mp4 + .json)")  # fmt: skip
+    p.add_argument("--out", type=Path, default=Path("payload/data/sample.mp4"), help="MP4 path")
+    p.add_argument("--seed", type=int, default=7, help="procedural terrain seed")
+    p.add_argument("--seconds", type=float, default=10.0, help="flight length, s")
+    p.add_argument("--fps", type=float, default=10.0, help="frames per second")
+    p.add_argument("--altitude", type=float, default=18.0, help="flight height above the terrain, m")
+    p.add_argument("--square", type=int, default=96, help="side of the central square for the truth, px")
+    _add_camera_args(p, 640, 480)
+    _add_scene_args(p)
+    p.set_defaults(func=cmd_sample)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, OSError) as exc:
+        print(f"{PROG} {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

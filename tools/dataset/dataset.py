@@ -1,0 +1,161 @@
+"""Build an image/mask data set: random cameras over labelled scenes, augmented gray images, binary
+masks, an index with camera pose/intrinsics/seed/source and split, and a contact sheet."""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .augment import AugmentOptions, photometric, sample_lighting, to_uint8
+from .camera import Camera, CameraOptions, camera_from_target
+from .progress import progress
+from .render import Renderer
+from .scene import LabelledScene
+
+SPLITS = ("train", "test", "representative")
+
+
+@dataclass(frozen=True)
+class BuildOptions:
+    """What a build writes."""
+
+    count: int = 100  # image/mask pairs
+    seed: int = 0
+    test_fraction: float = 0.15
+    representative_fraction: float = 0.05  # calibration images for int8 quantisation
+    augment: bool = True
+    safe_level: float = 0.5
+    contact_columns: int = 8
+    camera: CameraOptions = field(default_factory=CameraOptions)
+    photometric: AugmentOptions = field(default_factory=AugmentOptions)
+
+
+def assign_splits(count: int, seed: int, test: float, representative: float) -> list[str]:
+    """Exact split sizes (rounded), shuffled by `seed`; representative images are drawn first."""
+    n_rep = int(round(count * representative))
+    n_test = int(round(count * test))
+    if n_rep + n_test > count:
+        raise ValueError("test and representative fractions add up to more than the whole data set")
+    labels = ["representative"] * n_rep + ["test"] * n_test + ["train"] * (count - n_rep - n_test)
+    order = np.random.default_rng([seed, 1]).permutation(count)
+    return [labels[i] for i in order]
+
+
+def sample_camera(renderer: Renderer, scene: LabelledScene, rng: np.random.Generator, opts: CameraOptions) -> tuple[Camera, dict]:
+    """A random camera aimed at a terrain point inside the scene's aim bounds (retries on misses)."""
+    xmin, ymin, xmax, ymax = scene.aim_bounds
+    for _ in range(100):
+        xy = np.array([[rng.uniform(xmin, xmax), rng.uniform(ymin, ymax)]])
+        z, _ = renderer.surface_at(xy)
+        if not np.isfinite(z[0]):
+            continue
+        target = np.array([xy[0, 0], xy[0, 1], z[0]])
+        height = rng.uniform(opts.min_height_m, opts.max_height_m)
+        deflection = rng.uniform(0.0, np.radians(opts.max_deflection_deg))
+        azimuth, roll = rng.uniform(0.0, 2 * np.pi, 2)
+        cam = camera_from_target(target, height, deflection, azimuth, roll, opts)
+        below, _ = renderer.surface_at(cam.position[None, :2])
+        if np.isfinite(below[0]) and below[0] > cam.position[2] - 1.0:
+            continue  # inside a tree or hill: draw again
+        meta = {
+            "target_x": target[0], "target_y": target[1], "target_z": target[2],
+            "height_m": height, "deflection_deg": float(np.degrees(deflection)),
+            "azimuth_deg": float(np.degrees(azimuth)), "roll_deg": float(np.degrees(roll)),
+        }  # fmt: skip
+        return cam, meta
+    raise ValueError(f"{scene.source}: could not place a camera over the terrain (no surface in aim area)")
+
+
+def render_pair(
+    renderer: Renderer, scene: LabelledScene, rng: np.random.Generator, opts: BuildOptions
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """One 8-bit gray image, its 0/255 mask and the index fields (without id/split/paths)."""
+    cam, meta = sample_camera(renderer, scene, rng, opts.camera)
+    light = sample_lighting(rng, opts.photometric)
+    view = renderer.render(cam, light)
+    gray = view.gray()
+    if opts.augment:
+        gray = photometric(gray, rng, opts.photometric)
+    mask = view.mask(opts.safe_level)
+    origin = scene.mesh.origin
+    record = {
+        "source": scene.source, **cam.as_record(), **meta,
+        "origin_x": float(origin[0]), "origin_y": float(origin[1]), "origin_z": float(origin[2]),
+        "sun_elevation_deg": light.sun_elevation_deg, "sun_azimuth_deg": light.sun_azimuth_deg,
+        "shadows": int(light.shadows), "safe_fraction": float((mask > 0).mean()),
+    }  # fmt: skip
+    return to_uint8(gray), mask, record
+
+
+def build(
+    out: Path, scenes: Iterator[tuple[LabelledScene, int]] | Callable, opts: BuildOptions, command: str = ""
+) -> list[dict]:
+    """Render `opts.count` pairs over `scenes` ((scene, number of images) pairs) into `out`.
+
+    Each image has its own generator seeded by (seed, index), so the data set does not depend on
+    timing or batching: the same seed gives identical files.
+    """
+    out = Path(out)
+    (out / "images").mkdir(parents=True, exist_ok=True)
+    (out / "masks").mkdir(parents=True, exist_ok=True)
+    splits = assign_splits(opts.count, opts.seed, opts.test_fraction, opts.representative_fraction)
+    rows: list[dict] = []
+    sheet: list[tuple[np.ndarray, np.ndarray]] = []
+    index = 0
+    for scene, n in scenes:
+        renderer = Renderer(scene.mesh, texture_seed=opts.seed)
+        for _ in progress(range(n), f"render {scene.source}", total=n):
+            rng = np.random.default_rng([opts.seed, index, 2])
+            image, mask, record = render_pair(renderer, scene, rng, opts)
+            name = f"{index:06d}.png"
+            cv2.imwrite(str(out / "images" / name), image)
+            cv2.imwrite(str(out / "masks" / name), mask)
+            row = {"id": index, "split": splits[index], "image": f"images/{name}", "mask": f"masks/{name}"}
+            row.update(record)
+            row["seed"] = opts.seed
+            rows.append(row)
+            if len(sheet) < opts.contact_columns:
+                sheet.append((image, mask))
+            index += 1
+        del renderer
+    _write_index(out, rows)
+    _write_meta(out, rows, opts, command)
+    if sheet:
+        cv2.imwrite(str(out / "contact_sheet.png"), contact_sheet(sheet))
+    return rows
+
+
+def _write_index(out: Path, rows: list[dict]) -> None:
+    with open(out / "index.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+
+
+def _write_meta(out: Path, rows: list[dict], opts: BuildOptions, command: str) -> None:
+    counts = {s: sum(r["split"] == s for r in rows) for s in SPLITS}
+    meta = {
+        "count": len(rows), "splits": counts, "sources": sorted({r["source"] for r in rows}),
+        "mask_values": {"safe": 255, "unsafe": 0}, "image": "8-bit gray PNG",
+        "options": asdict(opts), "command": command,
+    }  # fmt: skip
+    (out / "dataset.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
+
+
+def contact_sheet(pairs: list[tuple[np.ndarray, np.ndarray]], tile: int = 192) -> np.ndarray:
+    """Images on the top row, their masks below (as in the paper's example figure)."""
+    top = [cv2.resize(im, (tile, tile), interpolation=cv2.INTER_AREA) for im, _ in pairs]
+    bottom = [cv2.resize(m, (tile, tile), interpolation=cv2.INTER_NEAREST) for _, m in pairs]
+    gap = np.full((tile, 4), 128, dtype=np.uint8)
+
+    def row(tiles: list[np.ndarray]) -> np.ndarray:
+        return np.concatenate([x for t in tiles for x in (t, gap)][:-1], axis=1)
+
+    return np.concatenate([row(top), np.full((4, row(top).shape[1]), 128, np.uint8), row(bottom)], axis=0)

@@ -1,0 +1,131 @@
+"""Labelled scenes to render: the procedural terrain, or a real survey sliced into chunks, each
+turned into a SurfaceMesh whose `safety` is the smoothed geometric label (the label mesh)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .features import FeatureOptions
+from .labels import LabelledPoints, LabelOptions, label_mesh, load_polygons, polygon_mask
+from .mesh import NO_MATERIAL, SurfaceMesh, chunks, delaunay_25d, in_bounds
+from .survey import PointCloud, intensity_gray, load_survey, shaded_relief
+from .terrain import TerrainOptions, generate_terrain
+
+
+@dataclass(frozen=True)
+class SurveyOptions:
+    """How a real survey becomes label meshes."""
+
+    unsafe_classes: tuple[int, ...] = (9,)  # LAS classes forced unsafe (9 = water)
+    polygons: Path | None = None  # JSON {"unsafe": [[[x, y], ...]]} in survey coordinates
+    chunk_m: float = 80.0  # slice side; each slice is meshed, labelled and rendered on its own
+    max_edge_m: float | None = None  # drop longer Delaunay triangles (default 5x median edge)
+    units_per_metre: float | None = None  # override the LAS unit detection
+
+
+@dataclass
+class LabelledScene:
+    """One label mesh plus where cameras may aim (the chunk's own area)."""
+
+    source: str
+    mesh: SurfaceMesh
+    aim_bounds: tuple[float, float, float, float]
+    points: LabelledPoints | None = field(default=None, repr=False)
+
+
+def procedural_scene(
+    seed: int, terrain: TerrainOptions, labels: LabelOptions, features: FeatureOptions
+) -> LabelledScene:
+    """The procedural terrain for `seed`, labelled from its geometry."""
+    mesh = generate_terrain(seed, terrain)
+    points, _ = label_mesh(mesh, np.random.default_rng(seed), labels, features)
+    margin = 2.0
+    xmin, ymin, xmax, ymax = mesh.bounds_xy
+    aim = (xmin + margin, ymin + margin, xmax - margin, ymax - margin)
+    return LabelledScene(f"procedural:{seed}", mesh, aim, points)
+
+
+class SurveySlices:
+    """A loaded survey and its non-empty chunks; iterating meshes and labels one chunk at a time, so
+    only one chunk's mesh and features are in memory at once."""
+
+    def __init__(
+        self, path: Path, opts: SurveyOptions, labels: LabelOptions, features: FeatureOptions, seed: int
+    ) -> None:
+        self.path = Path(path)
+        self.opts, self.labels, self.features, self.seed = opts, labels, features, seed
+        cloud = load_survey(self.path, opts.units_per_metre)
+        self.origin = np.floor(cloud.xyz.min(axis=0))
+        cloud.xyz = cloud.xyz - self.origin
+        override = np.zeros(len(cloud.xyz), dtype=bool)
+        if cloud.classification is not None and opts.unsafe_classes:
+            override |= np.isin(cloud.classification, opts.unsafe_classes)
+        if opts.polygons is not None:
+            polys = [p - self.origin[:2] for p in load_polygons(opts.polygons)]
+            override |= polygon_mask(cloud.xyz[:, :2], polys)
+        self.cloud, self.override, self.colors = cloud, override, _appearance(cloud)
+        lo, hi = cloud.xyz[:, :2].min(axis=0), cloud.xyz[:, :2].max(axis=0)
+        margin = features.variation_radius + 3.0 * labels.sigma_m + labels.coverage_m + labels.edge_margin_m
+        self.chunks = [
+            c
+            for c in chunks((lo[0], lo[1], hi[0], hi[1]), opts.chunk_m, margin)
+            if in_bounds(cloud.xyz[:, :2], c.inner).sum() >= 10
+        ]
+
+    def __len__(self) -> int:
+        return len(self.chunks)
+
+    def __iter__(self) -> Iterator[LabelledScene]:
+        for k, chunk in enumerate(self.chunks):
+            mesh = _chunk_mesh(self.cloud, self.colors, self.override, chunk.outer, self.opts)
+            mesh.origin = self.origin
+            if self.colors is None:
+                mesh.colors = shaded_relief(mesh.vertices, mesh.faces)
+            points, _ = label_mesh(mesh, np.random.default_rng([self.seed, k]), self.labels, self.features)
+            inner = in_bounds(points.xyz[:, :2], chunk.inner)
+            points = LabelledPoints(*(a[inner] for a in vars(points).values()))
+            yield LabelledScene(f"{self.path.name}#{k}", mesh, chunk.inner, points)
+
+
+def _appearance(cloud: PointCloud) -> np.ndarray | None:
+    """RGB, else stretched intensity, else None (shaded relief after meshing)."""
+    if cloud.rgb is not None:
+        return cloud.rgb
+    if cloud.intensity is not None:
+        return intensity_gray(cloud.intensity)
+    return None
+
+
+def _chunk_mesh(
+    cloud: PointCloud,
+    colors: np.ndarray | None,
+    override: np.ndarray,
+    bounds: tuple[float, float, float, float],
+    opts: SurveyOptions,
+) -> SurfaceMesh:
+    """The mesh of the points inside `bounds`."""
+    sel = in_bounds(cloud.xyz[:, :2], bounds)
+    if cloud.faces is not None:
+        keep = sel[cloud.faces].all(axis=1)
+        remap = np.cumsum(sel) - 1
+        faces = remap[cloud.faces[keep]]
+    else:
+        xy = cloud.xyz[sel, :2]
+        _, unique = np.unique(np.round(xy, 3), axis=0, return_index=True)
+        if len(unique) < len(xy):  # duplicate x, y (multiple returns): keep the first of each
+            idx = np.flatnonzero(sel)
+            sel = np.zeros_like(sel)
+            sel[idx[np.sort(unique)]] = True
+        faces = delaunay_25d(cloud.xyz[sel, :2], opts.max_edge_m)
+    n = int(sel.sum())
+    return SurfaceMesh(
+        vertices=cloud.xyz[sel],
+        faces=faces,
+        colors=colors[sel] if colors is not None else np.full((n, 3), 0.5, dtype=np.float32),
+        material=np.full(n, NO_MATERIAL),
+        override=override[sel],
+    )

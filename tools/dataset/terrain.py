@@ -1,0 +1,326 @@
+"""Seeded procedural terrain: a colored height-field mesh with the kinds of sites the paper validated on.
+
+Flat grass and dirt, a road and a runway with white markings, a raised pad with a sloped gravel edge
+(the slope looks exactly like the level top), rough lava with cracks, rock mounds, bushes and a row of
+tall vegetation, people, a football goal and posts, and a pond (flat: geometry calls it safe, so it
+carries the manual unsafe override). Safety is NOT assigned here: labels come from geometry
+(features.py, labels.py), so appearance correlates with safety only as much as the geometry makes it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .mesh import SurfaceMesh, box_mesh, grid_faces, merge
+
+# name: (base RGB, per-vertex color variation, render-time texture amplitude)
+MATERIALS: dict[str, tuple[tuple[float, float, float], float, float]] = {
+    "grass": ((0.30, 0.42, 0.16), 0.25, 0.30),
+    "dirt": ((0.45, 0.36, 0.25), 0.20, 0.25),
+    "asphalt": ((0.22, 0.22, 0.23), 0.10, 0.12),
+    "marking": ((0.85, 0.85, 0.82), 0.05, 0.05),
+    "gravel": ((0.52, 0.50, 0.46), 0.12, 0.45),
+    "lava": ((0.20, 0.18, 0.17), 0.25, 0.50),
+    "rock": ((0.42, 0.40, 0.38), 0.20, 0.35),
+    "bush": ((0.20, 0.32, 0.12), 0.25, 0.45),
+    "tree": ((0.14, 0.26, 0.10), 0.25, 0.50),
+    "water": ((0.16, 0.22, 0.26), 0.08, 0.06),
+    "person": ((0.60, 0.20, 0.20), 0.30, 0.10),
+    "post": ((0.88, 0.88, 0.88), 0.03, 0.03),
+    "moss": ((0.36, 0.40, 0.22), 0.25, 0.35),
+}
+MATERIAL_IDS = {name: i for i, name in enumerate(MATERIALS)}
+TEXTURE_AMPLITUDE = np.array([m[2] for m in MATERIALS.values()], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class TerrainOptions:
+    """Size of the procedural world."""
+
+    size_m: float = 128.0  # side of the square world
+    spacing_m: float = 0.125  # height-field grid spacing
+
+
+def value_noise(rng: np.random.Generator, n: int, cells: int) -> np.ndarray:
+    """Smooth noise in about [-1, 1] on an n x n grid with `cells` random knots per side."""
+    knots = rng.standard_normal((cells + 1, cells + 1)).astype(np.float32)
+    return cv2.resize(knots, (n, n), interpolation=cv2.INTER_CUBIC) / 1.5
+
+
+def fbm(rng: np.random.Generator, n: int, size_m: float, scales_m: list[float]) -> np.ndarray:
+    """Fractal noise: octaves at the given wavelengths, amplitude proportional to wavelength."""
+    out = np.zeros((n, n), dtype=np.float32)
+    total = 0.0
+    for s in scales_m:
+        out += s * value_noise(rng, n, max(2, int(size_m / s)))
+        total += s
+    return out / total
+
+
+class _World:
+    """Mutable height/material/color grids while the terrain is composed (one generation's state)."""
+
+    def __init__(self, rng: np.random.Generator, opts: TerrainOptions) -> None:
+        self.rng = rng
+        self.n = round(opts.size_m / opts.spacing_m) + 1
+        self.spacing = opts.spacing_m
+        self.size = opts.size_m
+        axis = np.arange(self.n) * opts.spacing_m
+        self.x, self.y = np.meshgrid(axis, axis)
+        self.h = np.zeros((self.n, self.n), dtype=np.float64)
+        self.mat = np.full((self.n, self.n), MATERIAL_IDS["grass"], dtype=np.int16)
+        self.override = np.zeros((self.n, self.n), dtype=bool)
+        self.tint = np.ones((self.n, self.n, 3), dtype=np.float32)
+        self.objects: list[SurfaceMesh] = []
+        self.sites: list[tuple[float, float, float]] = []  # placed feature discs (x, y, r)
+
+    def noise(self, scales_m: list[float]) -> np.ndarray:
+        return fbm(self.rng, self.n, self.size, scales_m)
+
+    def disc(self, cx: float, cy: float, r: float) -> np.ndarray:
+        return (self.x - cx) ** 2 + (self.y - cy) ** 2 <= r * r
+
+    def height_at(self, x: float, y: float) -> float:
+        i = int(np.clip(round(y / self.spacing), 0, self.n - 1))
+        j = int(np.clip(round(x / self.spacing), 0, self.n - 1))
+        return float(self.h[i, j])
+
+    def add_box(self, x: float, y: float, size: tuple[float, ...], material: str, yaw: float) -> None:
+        verts, faces = box_mesh(np.array([x, y, self.height_at(x, y) - 0.05]), np.array(size), yaw)
+        base = np.array(MATERIALS[material][0], dtype=np.float32)
+        color = np.clip(base * (1 + MATERIALS[material][1] * self.rng.uniform(-1, 1, 3)), 0, 1)
+        self.objects.append(
+            SurfaceMesh(
+                vertices=verts,
+                faces=faces,
+                colors=np.tile(color, (len(verts), 1)),
+                material=np.full(len(verts), MATERIAL_IDS[material]),
+                override=np.zeros(len(verts), dtype=bool),
+            )
+        )
+
+
+def _strip_distance(w: _World, p0: tuple[float, float], angle: float) -> tuple[np.ndarray, np.ndarray]:
+    """(along, across) coordinates of every grid point relative to a line through p0 at `angle`."""
+    c, s = np.cos(angle), np.sin(angle)
+    dx, dy = w.x - p0[0], w.y - p0[1]
+    return dx * c + dy * s, -dx * s + dy * c
+
+
+def _runway(w: _World) -> None:
+    rng = w.rng
+    p0 = (rng.uniform(0.3, 0.7) * w.size, rng.uniform(0.3, 0.7) * w.size)
+    angle = rng.uniform(0, np.pi)
+    half = rng.uniform(8.0, 11.0)
+    along, across = _strip_distance(w, p0, angle)
+    strip = np.abs(across) <= half
+    w.mat[strip] = MATERIAL_IDS["asphalt"]
+    dash = (np.mod(along, 40.0) < 24.0) & (np.abs(across) <= 0.45)
+    edge = strip & (np.abs(np.abs(across) - (half - 1.0)) <= 0.45)
+    keys = strip & (np.abs(along - rng.uniform(-20, 20)) <= 15.0) & (np.mod(across + half, 3.0) < 1.5)
+    keys &= np.abs(across) < half - 2.0
+    w.mat[dash | edge | keys] = MATERIAL_IDS["marking"]
+    w.sites.append((p0[0], p0[1], 0.0))
+    w.strips.append((p0, angle, half + 2.0))
+
+
+def _road(w: _World) -> None:
+    rng = w.rng
+    p0 = (rng.uniform(0.2, 0.8) * w.size, rng.uniform(0.2, 0.8) * w.size)
+    angle = rng.uniform(0, np.pi)
+    along, across = _strip_distance(w, p0, angle)
+    across = across - rng.uniform(3, 8) * np.sin(along / rng.uniform(25, 45))
+    half = rng.uniform(3.0, 4.0)
+    strip = np.abs(across) <= half
+    w.mat[strip] = MATERIAL_IDS["asphalt"]
+    centre = (np.abs(across) <= 0.12) & (np.mod(along, 9.0) < 3.0)
+    edge = np.abs(np.abs(across) - (half - 0.3)) <= 0.12
+    w.mat[strip & (centre | edge)] = MATERIAL_IDS["marking"]
+    w.strips.append((p0, angle, half + 4.0))
+
+
+def _plateau(w: _World, cx: float, cy: float, r: float) -> None:
+    """A raised pad: level gravel top (safe) with sloped gravel edges (unsafe) that look the same."""
+    rng = w.rng
+    height = rng.uniform(1.5, 3.5)
+    slope = np.radians(rng.uniform(12.0, 30.0))
+    run = height / np.tan(slope)
+    half = r * 0.7
+    inside = np.minimum(half - np.abs(w.x - cx), half - np.abs(w.y - cy))  # signed distance into square
+    rise = height * np.clip((inside + run) / run, 0.0, 1.0)
+    w.h += rise
+    w.mat[inside > -run] = MATERIAL_IDS["gravel"]
+
+
+def _gravel_pad(w: _World, cx: float, cy: float, r: float) -> None:
+    """Level gravel, same look as the plateau's slopes."""
+    w.mat[w.disc(cx, cy, r * 0.8)] = MATERIAL_IDS["gravel"]
+
+
+def _lava(w: _World, cx: float, cy: float, r: float) -> None:
+    """Rough lava with cracks; a mossy rim."""
+    rng = w.rng
+    d = np.sqrt((w.x - cx) ** 2 + (w.y - cy) ** 2)
+    weight = np.clip((r - d) / 3.0, 0.0, 1.0)
+    rough = w.noise([4.0, 1.5, 0.6]) * rng.uniform(0.5, 0.9)
+    h = rough * weight
+    for _ in range(rng.integers(3, 7)):
+        angle = rng.uniform(0, np.pi)
+        off = rng.uniform(-r * 0.6, r * 0.6)
+        _, across = _strip_distance(w, (cx, cy), angle)
+        wiggle = 0.4 * w.noise([3.0])
+        crack = np.abs(across - off - wiggle) < rng.uniform(0.15, 0.4)
+        h = np.where(crack & (weight > 0), h - rng.uniform(0.4, 1.0) * weight, h)
+    w.h += h
+    w.mat[weight > 0.3] = MATERIAL_IDS["lava"]
+    w.mat[(weight > 0.0) & (weight <= 0.3)] = MATERIAL_IDS["moss"]
+
+
+def _rocks(w: _World, cx: float, cy: float, r: float) -> None:
+    rng = w.rng
+    for _ in range(rng.integers(4, 10)):
+        x, y = cx + rng.uniform(-r, r) * 0.8, cy + rng.uniform(-r, r) * 0.8
+        s = rng.uniform(0.4, 1.6)
+        bump = rng.uniform(0.3, 1.5) * np.exp(-((w.x - x) ** 2 + (w.y - y) ** 2) / (2 * s * s))
+        w.h += bump * (1.0 + 0.15 * w.noise([0.8]))
+        w.mat[bump > 0.08] = MATERIAL_IDS["rock"]
+
+
+def _vegetation(w: _World, cx: float, cy: float, r: float, row: bool) -> None:
+    """Bushes (0.5-1.5 m) scattered, or a row of tall trees (3-8 m) along a line."""
+    rng = w.rng
+    count = rng.integers(6, 12)
+    angle = rng.uniform(0, np.pi)
+    rough = w.noise([1.0, 0.4])
+    canopy_h = np.zeros_like(w.h)
+    for k in range(count):
+        if row:
+            t = (k / max(1, count - 1) - 0.5) * 1.6 * r
+            x, y = cx + t * np.cos(angle), cy + t * np.sin(angle)
+            tall, s = rng.uniform(3.0, 8.0), rng.uniform(1.0, 2.0)
+        else:
+            x, y = cx + rng.uniform(-r, r) * 0.8, cy + rng.uniform(-r, r) * 0.8
+            tall, s = rng.uniform(0.5, 1.5), rng.uniform(0.4, 1.0)
+        bump = tall * np.exp(-(((w.x - x) ** 2 + (w.y - y) ** 2) / (2 * s * s)) ** 2)
+        canopy_h = np.maximum(canopy_h, np.where(bump > 0.1 * tall, bump, 0.0))
+    canopy = canopy_h > 0
+    w.h += canopy_h * (1 + 0.15 * rough)
+    w.mat[canopy] = MATERIAL_IDS["tree" if row else "bush"]
+
+
+def _pond(w: _World, cx: float, cy: float, r: float) -> None:
+    """A flat water surface a little below its banks; geometry calls it safe, so it is overridden unsafe."""
+    rng = w.rng
+    shape = r * (0.7 + 0.2 * w.noise([6.0]))
+    d = np.sqrt((w.x - cx) ** 2 + (w.y - cy) ** 2)
+    level = w.height_at(cx, cy) - rng.uniform(0.1, 0.3)
+    water = d < shape
+    bank = (d < shape + 1.5) & ~water
+    w.h[water] = level
+    w.h[bank] = np.minimum(w.h[bank], level + (d[bank] - shape[bank]) * 0.15 + 0.02)
+    w.mat[water] = MATERIAL_IDS["water"]
+    w.mat[bank] = MATERIAL_IDS["dirt"]
+    w.override[water] = True
+
+
+def _goal_and_posts(w: _World, cx: float, cy: float, r: float) -> None:
+    """A football goal (posts and crossbar, 7.3 x 2.4 m) and free-standing posts on grass."""
+    rng = w.rng
+    yaw = rng.uniform(0, np.pi)
+    c, s = np.cos(yaw), np.sin(yaw)
+    for side in (-3.66, 3.66):
+        w.add_box(cx + side * c, cy + side * s, (0.12, 0.12, 2.44), "post", yaw)
+    z = w.height_at(cx, cy) + 2.32
+    verts, faces = box_mesh(np.array([cx, cy, z]), np.array([7.44, 0.12, 0.12]), yaw)
+    w.objects.append(
+        SurfaceMesh(
+            vertices=verts,
+            faces=faces,
+            colors=np.tile(np.array(MATERIALS["post"][0], dtype=np.float32), (8, 1)),
+            material=np.full(8, MATERIAL_IDS["post"]),
+            override=np.zeros(8, dtype=bool),
+        )
+    )
+    for _ in range(rng.integers(2, 5)):
+        x, y = cx + rng.uniform(-r, r) * 0.8, cy + rng.uniform(-r, r) * 0.8
+        w.add_box(x, y, (0.15, 0.15, rng.uniform(1.0, 3.0)), "post", rng.uniform(0, np.pi))
+
+
+def _person(w: _World, x: float, y: float) -> None:
+    w.add_box(x, y, (0.45, 0.3, 1.75), "person", w.rng.uniform(0, np.pi))
+
+
+PLACERS = {
+    "plateau": _plateau,
+    "gravel_pad": _gravel_pad,
+    "lava": _lava,
+    "rocks": _rocks,
+    "bushes": lambda w, x, y, r: _vegetation(w, x, y, r, row=False),
+    "trees": lambda w, x, y, r: _vegetation(w, x, y, r, row=True),
+    "pond": _pond,
+    "goal": _goal_and_posts,
+}
+FEATURES = tuple(PLACERS)
+
+
+def _place_discs(w: _World, count: int) -> list[tuple[float, float, float]]:
+    """Non-overlapping feature discs away from the runway/road strips (rejection sampling)."""
+    placed: list[tuple[float, float, float]] = []
+    for _ in range(2000):
+        if len(placed) == count:
+            break
+        r = w.rng.uniform(7.0, 12.0)
+        x, y = w.rng.uniform(r + 4, w.size - r - 4, 2)
+        if any((x - px) ** 2 + (y - py) ** 2 < (r + pr + 3) ** 2 for px, py, pr in placed):
+            continue
+        if any(_line_distance(x, y, p0, a) < r + half for p0, a, half in w.strips):
+            continue
+        placed.append((x, y, r))
+    return placed
+
+
+def _line_distance(x: float, y: float, p0: tuple[float, float], angle: float) -> float:
+    return abs(-(x - p0[0]) * np.sin(angle) + (y - p0[1]) * np.cos(angle))
+
+
+def generate_terrain(seed: int, opts: TerrainOptions | None = None) -> SurfaceMesh:
+    """Build the colored procedural terrain for `seed` (same seed, same mesh)."""
+    opts = opts or TerrainOptions()
+    rng = np.random.default_rng(seed)
+    w = _World(rng, opts)
+    w.strips = []
+    # Gentle undulation (slopes well under the 8 degree verticality limit) plus centimetre roughness.
+    w.h += rng.uniform(0.5, 1.2) * w.noise([60.0, 30.0])
+    w.h += 0.012 * w.noise([0.5, 0.25])
+    dirt = w.noise([12.0, 5.0]) > rng.uniform(0.25, 0.45)
+    w.mat[dirt] = MATERIAL_IDS["dirt"]
+    _runway(w)
+    _road(w)
+    kinds = list(FEATURES) + list(rng.choice(FEATURES, 3))
+    rng.shuffle(kinds)
+    for (x, y, r), kind in zip(_place_discs(w, len(kinds)), kinds, strict=False):
+        PLACERS[kind](w, x, y, r)
+    for _ in range(rng.integers(3, 7)):
+        _person(w, *rng.uniform(5, w.size - 5, 2))
+    return _to_mesh(w)
+
+
+def _to_mesh(w: _World) -> SurfaceMesh:
+    """Turn the grids into the colored mesh, with patchy color variation per material."""
+    base = np.array([m[0] for m in MATERIALS.values()], dtype=np.float32)
+    var = np.array([m[1] for m in MATERIALS.values()], dtype=np.float32)
+    patches = np.stack([w.noise([6.0, 2.0, 0.7]) for _ in range(3)], axis=-1)
+    lum = w.noise([10.0, 3.0])[..., None]
+    colors = base[w.mat] * (1.0 + var[w.mat][..., None] * (0.6 * lum + 0.4 * patches))
+    verts = np.stack([w.x, w.y, w.h], axis=-1).reshape(-1, 3)
+    ground = SurfaceMesh(
+        vertices=verts,
+        faces=grid_faces(w.n, w.n),
+        colors=np.clip(colors, 0.0, 1.0).reshape(-1, 3),
+        material=w.mat.ravel(),
+        override=w.override.ravel(),
+    )
+    return merge([ground, *w.objects])

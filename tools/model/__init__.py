@@ -1,0 +1,1 @@
+"""Model tools: the U-Net builder, training, full-integer conversion, Edge TPU compile (TensorFlow)."""

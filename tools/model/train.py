@@ -1,0 +1,340 @@
+"""`python -m tools.model train DATA --out DIR`: train the U-Net on a data set directory.
+
+Paper defaults: Adam, learning rate 5e-5, up to 100 epochs, early stopping on the test loss with
+patience 15, categorical cross-entropy (binary for the logistic head) and accuracy, N repeated runs
+keeping the lowest test loss. Augmentations: brightness, contrast, flips and 90-degree rotations.
+
+The network is fully convolutional, so it trains on random `--crop` crops (the test split is
+scored on whole test images cut into crop-sized tiles) and converts at 512x512 later; the crop is
+recorded for the metadata. Inputs are `pixel / 255` once: the author's code divided by 255 twice
+(peers-and-limits §1.3); the normalization is written to DIR/best.train.json.
+
+Resumable: each run keeps DIR/run<i>/last.keras (weights and optimizer state) and state.json after
+every epoch; rerunning the same command continues where it stopped. Logs: run<i>/log.csv,
+run<i>/curves.png, and DIR/best.keras + best.train.json + curves.png for the winning run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from tools.model import samples as ds
+from tools.model.meta import INPUT_OFFSET, INPUT_SCALE, command_line, tool_versions
+from tools.model.unet import HEADS, PRESETS, UNetSpec, preset
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyperparameters of a training job (paper defaults)."""
+
+    epochs: int = 100
+    patience: int = 15
+    learning_rate: float = 5e-5
+    batch_size: int = 8
+    crop: int = 256
+    runs: int = 1
+    seed: int = 0
+    steps_per_epoch: int | None = None
+    max_minutes: float | None = None
+    test_images: int | None = None
+
+
+def _decode(tf: Any, path: Any) -> Any:
+    return tf.io.decode_png(tf.io.read_file(path), channels=1)
+
+
+def make_datasets(tf: Any, data: Path, cfg: TrainConfig, head: str) -> tuple[Any, Any, dict[str, Any]]:
+    """(train, test) tf.data pipelines and a data summary.
+
+    Train: cached decoded images -> shuffle -> random crop (image and mask together) -> flips and
+    rot90 -> brightness/contrast on the image only -> batch. Test: crop-sized tiles, no augmentation.
+    """
+    all_samples = ds.load_samples(data)
+    train, test = ds.split(all_samples, "train"), ds.split(all_samples, "test")
+    crop = cfg.crop
+
+    def load(img_path: Any, mask_path: Any) -> tuple[Any, Any]:
+        return _decode(tf, img_path), _decode(tf, mask_path)
+
+    def to_xy(img: Any, mask: Any) -> tuple[Any, Any]:
+        x = tf.cast(img, tf.float32) * INPUT_SCALE + INPUT_OFFSET
+        safe = tf.cast(mask > 127, tf.float32)  # the author's rule: (127, 255] is safe
+        y = tf.concat([1.0 - safe, safe], axis=-1) if head == "softmax" else safe
+        return x, y
+
+    def augment(img: Any, mask: Any) -> tuple[Any, Any]:
+        both = tf.concat([img, mask], axis=-1)
+        both = tf.image.random_crop(both, [crop, crop, 2])
+        both = tf.image.random_flip_left_right(both)
+        both = tf.image.random_flip_up_down(both)
+        both = tf.image.rot90(both, k=tf.random.uniform([], 0, 4, dtype=tf.int32))
+        img, mask = both[..., :1], both[..., 1:]
+        x, y = to_xy(img, mask)
+        x = tf.image.random_brightness(x, 0.15)
+        x = tf.image.random_contrast(x, 0.7, 1.3)
+        return tf.clip_by_value(x, 0.0, 1.0), y
+
+    def tiles(img: Any, mask: Any) -> Any:
+        # The central n*crop square cut into n x n crop-sized tiles: the test split is scored on
+        # (nearly) whole images at the training input size.
+        both = tf.concat([img, mask], axis=-1)
+        h, w = tf.shape(both)[0], tf.shape(both)[1]
+        n = tf.maximum(tf.minimum(h, w) // crop, 1)
+        both = tf.image.resize_with_crop_or_pad(both, n * crop, n * crop)
+        both = tf.reshape(both, [n, crop, n, crop, 2])
+        both = tf.reshape(tf.transpose(both, [0, 2, 1, 3, 4]), [n * n, crop, crop, 2])
+        return tf.data.Dataset.from_tensor_slices(both)
+
+    def split_xy(both: Any) -> tuple[Any, Any]:
+        return to_xy(both[..., :1], both[..., 1:])
+
+    def paths(chosen: list[ds.Sample]) -> Any:
+        return tf.data.Dataset.from_tensor_slices(([str(s.image) for s in chosen], [str(s.mask) for s in chosen]))
+
+    autotune = tf.data.AUTOTUNE
+    train_ds = (
+        paths(train).map(load, num_parallel_calls=autotune).cache()
+        .shuffle(len(train), seed=cfg.seed, reshuffle_each_iteration=True)
+        .map(augment, num_parallel_calls=autotune).batch(cfg.batch_size, drop_remainder=True).prefetch(2)
+    )
+    if cfg.steps_per_epoch:
+        train_ds = train_ds.repeat()
+    if cfg.test_images:
+        test = test[: cfg.test_images]
+    test_ds = (
+        paths(test).map(load).flat_map(tiles).map(split_xy).batch(cfg.batch_size).cache().prefetch(2)
+    )
+    first = ds.read_gray(train[0].image)
+    summary = {
+        "dir": str(data),
+        "counts": ds.summary(all_samples),
+        "image_size": list(first.shape),
+        "safe_fraction_train": _safe_fraction(train[:200]),
+    }
+    return train_ds, test_ds, summary
+
+
+def _safe_fraction(chosen: list[ds.Sample]) -> float:
+    fracs = [float(ds.read_mask(s.mask).mean()) for s in chosen]
+    return round(sum(fracs) / max(len(fracs), 1), 4)
+
+
+def run_state(run_dir: Path) -> dict[str, Any]:
+    """The resumable state of one run: epochs done, best test loss, epochs since the best."""
+    path = run_dir / "state.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    return {"epoch": 0, "best_val_loss": None, "best_epoch": None, "wait": 0}
+
+
+def make_state_callback(keras: Any, run_dir: Path, state: dict[str, Any], cfg: TrainConfig, t0: float) -> Any:
+    """Saves last.keras/best.keras and state.json after every epoch; early stopping and time cap."""
+
+    class RunState(keras.callbacks.Callback):
+        def on_epoch_end(self, epoch: int, logs: dict[str, float] | None = None) -> None:
+            logs = logs or {}
+            loss = float(logs.get("val_loss", float("inf")))
+            state["epoch"] = epoch + 1
+            best = state["best_val_loss"]
+            if best is None or loss < best:
+                state.update(best_val_loss=loss, best_epoch=epoch + 1, wait=0,
+                             best_logs={k: float(v) for k, v in logs.items()})
+                self.model.save(run_dir / "best.keras")
+            else:
+                state["wait"] += 1
+            self.model.save(run_dir / "last.keras")
+            if state["wait"] >= cfg.patience:
+                self.model.stop_training = True
+            if cfg.max_minutes is not None and (time.monotonic() - t0) / 60 >= cfg.max_minutes:
+                state["stopped_for_time"] = True
+                self.model.stop_training = True
+            (run_dir / "state.json").write_text(json.dumps(state, indent=2))
+
+    return RunState()
+
+
+def plot_curves(log_csv: Path, png: Path, title: str) -> None:
+    """Loss and accuracy per epoch (train and test) from a Keras CSVLogger file."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with log_csv.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return
+    epochs = [int(r["epoch"]) + 1 for r in rows]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, key in zip(axes, ("loss", "accuracy"), strict=True):
+        for prefix, label in (("", "train"), ("val_", "test")):
+            if prefix + key in rows[0]:
+                ax.plot(epochs, [float(r[prefix + key]) for r in rows], label=label)
+        ax.set_xlabel("epoch")
+        ax.set_ylabel(key)
+        ax.legend()
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+
+
+def train_run(spec: UNetSpec, cfg: TrainConfig, data: Path, run_dir: Path, seed: int, t0: float) -> dict[str, Any]:
+    """One (resumable) run; returns its state (best test loss and that epoch's logs)."""
+    import keras
+    import tensorflow as tf
+
+    from tools.model.unet import build_unet
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    state = run_state(run_dir)
+    state.pop("stopped_for_time", None)
+    if state["wait"] >= cfg.patience or state["epoch"] >= cfg.epochs:  # finished under this config
+        return state
+    keras.utils.set_random_seed(seed)
+    train_ds, test_ds, _ = make_datasets(tf, data, TrainConfig(**{**asdict(cfg), "seed": seed}), spec.head)
+    last = run_dir / "last.keras"
+    if last.is_file() and state["epoch"] > 0:
+        model = keras.models.load_model(last)
+        print(f"resuming {run_dir.name} after epoch {state['epoch']}", flush=True)
+    else:
+        train_spec = UNetSpec(**{**asdict(spec), "height": cfg.crop, "width": cfg.crop, "batch_size": None})
+        model = build_unet(train_spec, seed=seed)
+        loss = "categorical_crossentropy" if spec.head == "softmax" else "binary_crossentropy"
+        metric = "categorical_accuracy" if spec.head == "softmax" else "binary_accuracy"
+        model.compile(
+            optimizer=keras.optimizers.Adam(cfg.learning_rate),
+            loss=loss,
+            metrics=[_named_accuracy(keras, metric)],
+        )
+    log_csv = run_dir / "log.csv"
+    model.fit(
+        train_ds,
+        validation_data=test_ds,
+        epochs=cfg.epochs,
+        initial_epoch=state["epoch"],
+        steps_per_epoch=cfg.steps_per_epoch,
+        callbacks=[
+            keras.callbacks.CSVLogger(str(log_csv), append=True),
+            make_state_callback(keras, run_dir, state, cfg, t0),
+        ],
+        verbose=1 if sys.stdout.isatty() else 2,
+    )
+    plot_curves(log_csv, run_dir / "curves.png", f"{spec.name} {run_dir.name} (seed {seed})")
+    return state
+
+
+def _named_accuracy(keras: Any, metric: str) -> Any:
+    """The accuracy metric, named `accuracy` so logs read `accuracy`/`val_accuracy` for either head."""
+    cls = keras.metrics.CategoricalAccuracy if metric == "categorical_accuracy" else keras.metrics.BinaryAccuracy
+    return cls(name="accuracy")
+
+
+def train(spec: UNetSpec, cfg: TrainConfig, data: Path, out: Path, command: str) -> dict[str, Any]:
+    """All runs; the lowest-test-loss run's model becomes out/best.keras with out/best.train.json."""
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    results = []
+    for i in range(cfg.runs):
+        state = train_run(spec, cfg, data, out / f"run{i}", cfg.seed + i, t0)
+        results.append((i, state))
+        if state.get("stopped_for_time"):
+            print(f"stopping: --max-minutes {cfg.max_minutes} reached during run{i}", flush=True)
+            break
+    scored = [(s["best_val_loss"], i, s) for i, s in results if s.get("best_val_loss") is not None]
+    if not scored:
+        raise RuntimeError("no epoch finished; nothing to keep")
+    _, best_i, best = min(scored)
+    run_dir = out / f"run{best_i}"
+    shutil.copyfile(run_dir / "best.keras", out / "best.keras")
+    if (run_dir / "curves.png").is_file():
+        shutil.copyfile(run_dir / "curves.png", out / "curves.png")
+    import tensorflow as tf
+
+    *_, data_summary = make_datasets(tf, data, cfg, spec.head)
+    logs = best.get("best_logs", {})
+    record = {
+        "architecture": asdict(spec),
+        "crop": [cfg.crop, cfg.crop],
+        "normalization": {"input_scale": INPUT_SCALE, "input_offset": INPUT_OFFSET,
+                          "note": "pixel/255 once (the author's code divided by 255 twice)"},
+        "training": {**asdict(cfg), "optimizer": "adam", "best_run": best_i, "best_epoch": best["best_epoch"],
+                     "epochs_run": best["epoch"], "runs_done": len(results),
+                     "augmentations": ["random crop", "flip lr", "flip ud", "rot90", "brightness 0.15",
+                                       "contrast 0.7-1.3"],
+                     "wall_minutes": round((time.monotonic() - t0) / 60, 1),
+                     "stopped_for_time": bool(best.get("stopped_for_time"))},
+        "data": data_summary,
+        "metrics": {
+            "train_loss": logs.get("loss"), "train_accuracy": logs.get("accuracy"),
+            "test_loss": logs.get("val_loss"), "test_accuracy": logs.get("val_accuracy"),
+            "test_scored_on": (
+                f"{cfg.test_images or 'all'} test images, each cut into {cfg.crop}x{cfg.crop} tiles "
+                "covering its central square"
+            ),
+            "paper": {"train_accuracy": 0.667, "test_accuracy": 0.815, "train_loss": 0.613, "test_loss": 0.373},
+            "runs": {f"run{i}": s.get("best_val_loss") for i, s in results},
+        },
+        "tools": tool_versions(),
+        "command": command,
+    }
+    (out / "best.train.json").write_text(json.dumps(record, indent=2) + "\n")
+    return record
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    d = TrainConfig()
+    p.add_argument("data", type=Path, help="data set dir from python -m tools.dataset build")
+    p.add_argument("--out", type=Path, required=True, help="output dir (checkpoints, logs, best.keras)")
+    p.add_argument("--preset", choices=list(PRESETS), default="paper")
+    p.add_argument("--width-multiplier", type=float, default=1.0)
+    p.add_argument("--bridge", type=int, help="bridge filters (paper code: 16)")
+    p.add_argument("--head", choices=HEADS, help="override the preset's head")
+    p.add_argument("--alpha", type=float, default=None, help="fixed PReLU alpha (paper code: 0 = ReLU)")
+    p.add_argument("--epochs", type=int, default=d.epochs)
+    p.add_argument("--patience", type=int, default=d.patience, help="early stopping on test loss")
+    p.add_argument("--lr", type=float, default=d.learning_rate, help="Adam learning rate")
+    p.add_argument("--batch", type=int, default=d.batch_size)
+    p.add_argument("--crop", type=int, default=d.crop, help="square training crop (multiple of 16)")
+    p.add_argument("--runs", type=int, default=d.runs, help="repeated runs; the lowest test loss is kept")
+    p.add_argument("--seed", type=int, default=d.seed, help="run i uses seed + i")
+    p.add_argument("--steps-per-epoch", type=int, help="batches per epoch (default: one pass over train)")
+    p.add_argument("--max-minutes", type=float, help="stop after the epoch that passes this wall time")
+    p.add_argument("--test-images", type=int, help="score only the first N test images each epoch")
+
+
+def main(args: argparse.Namespace) -> int:
+    overrides: dict[str, Any] = {}
+    if args.bridge is not None:
+        overrides["bridge"] = args.bridge
+    if args.head is not None:
+        overrides["head"] = args.head
+    if args.alpha is not None:
+        overrides["alpha"] = args.alpha
+    try:
+        spec = preset(args.preset, multiplier=args.width_multiplier, **overrides)
+        UNetSpec(**{**asdict(spec), "height": args.crop, "width": args.crop})
+    except ValueError as exc:
+        print(f"train: error: {exc}")
+        return 2
+    cfg = TrainConfig(args.epochs, args.patience, args.lr, args.batch, args.crop, args.runs, args.seed,
+                      args.steps_per_epoch, args.max_minutes, args.test_images)
+    try:
+        record = train(spec, cfg, args.data, args.out, command_line("python -m tools.model train", args.argv))
+    except ds.DatasetError as exc:
+        print(f"train: error: {exc}")
+        return 2
+    m = record["metrics"]
+    print(f"best run {record['training']['best_run']} epoch {record['training']['best_epoch']}: "
+          f"test loss {m['test_loss']:.4f} accuracy {m['test_accuracy']:.4f} "
+          f"(paper: 0.373 / 0.815); wrote {args.out / 'best.keras'}")
+    return 0
