@@ -1,6 +1,6 @@
 """Inference benchmark: the paper's U-Net on the numpy emulator vs LiteRT REF and XNNPACK (1, 2 threads).
 
-    python -m benchmarks.inference [--model M] [--repeats N] [--markdown] [--profile]
+    python -m benchmarks.inference [--model M] [--repeats N] [--rounds R] [--markdown] [--profile]
 
 Each backend runs in its own fresh subprocess so its peak RSS is its own. Prints median ms per
 frame (the backend's invoke time), peak RSS, and the ratios numpy/XNNPACK and numpy/REF measured
@@ -24,7 +24,8 @@ FIXTURE = REPO / "tests" / "fixtures" / "models" / "unet_paper.tflite"
 
 # name -> (label, open_backend kwargs)
 CONFIGS: dict[str, tuple[str, dict]] = {
-    "numpy": ("numpy emulator", {"kind": "numpy"}),
+    "numpy": ("numpy emulator, 1 BLAS thread", {"kind": "numpy", "threads": 1}),
+    "numpy2": ("numpy emulator, 2 BLAS threads", {"kind": "numpy", "threads": 2}),
     "ref": ("LiteRT BUILTIN_REF", {"kind": "litert", "resolver": "ref", "threads": 1}),
     "xnnpack1": ("LiteRT XNNPACK, 1 thread", {"kind": "litert", "threads": 1}),
     "xnnpack2": ("LiteRT XNNPACK, 2 threads", {"kind": "litert", "threads": 2}),
@@ -46,8 +47,8 @@ def worker(config: str, model: Path, repeats: int, warmup: int, profile: bool) -
 
     t0 = time.perf_counter()
     kwargs = dict(CONFIGS[config][1])
-    if config == "numpy" and profile:
-        backend = NumpyBackend(model, profile=True)
+    if config.startswith("numpy") and profile:
+        backend = NumpyBackend(model, profile=True, threads=kwargs["threads"])
     else:
         backend = open_backend(model, **kwargs)
     load_ms = (time.perf_counter() - t0) * 1e3
@@ -63,7 +64,7 @@ def worker(config: str, model: Path, repeats: int, warmup: int, profile: bool) -
     per_op: dict[str, float] = {}
     for _ in range(repeats):
         times.append(backend.infer(frame).invoke_ms)
-        if config == "numpy" and profile:
+        if config.startswith("numpy") and profile:
             for op, ms in zip(backend.graph.operators, backend.executor.op_ms, strict=True):
                 per_op[op.opcode] = per_op.get(op.opcode, 0.0) + ms / repeats
     peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -93,23 +94,39 @@ def measure(config: str, model: Path, repeats: int, warmup: int, profile: bool) 
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def merge(old: dict | None, new: dict) -> dict:
+    """One backend's measurements over several rounds: all times, the worst peak RSS."""
+    if old is None or "error" in old or "error" in new:
+        return new if old is None or "error" in new else old
+    times = old["times_ms"] + new["times_ms"]
+    per_op = {k: (old["per_op_ms"].get(k, 0.0) + v) / 2 for k, v in new["per_op_ms"].items()}
+    return old | {
+        "times_ms": times,
+        "median_ms": statistics.median(times),
+        "peak_rss_mb": max(old["peak_rss_mb"], new["peak_rss_mb"]),
+        "per_op_ms": per_op,
+    }
+
+
 def ratios(results: dict[str, dict]) -> dict[str, float]:
-    """numpy's median over each other backend's median, where both ran."""
-    base = results.get("numpy", {}).get("median_ms")
-    if base is None:
+    """The faster numpy config's median over each LiteRT backend's median, where both ran."""
+    numpy_runs = [r["median_ms"] for n, r in results.items() if n.startswith("numpy") and "median_ms" in r]
+    if not numpy_runs:
         return {}
+    base = min(numpy_runs)
     return {
         f"numpy/{name}": base / r["median_ms"]
         for name, r in results.items()
-        if name != "numpy" and "median_ms" in r
+        if not name.startswith("numpy") and "median_ms" in r
     }
 
 
 def markdown(results: dict[str, dict], model: Path, repeats: int) -> str:
+    frames = max((len(r.get("times_ms", ())) for r in results.values()), default=repeats)
     lines = [
-        f"Model `{model.name}`, {repeats} timed frames per backend (median), one fresh process each.",
+        f"Model `{model.name}`, median of {frames} timed frames per backend, fresh processes.",
         "",
-        "| backend | median ms/frame | peak RSS (MB) | numpy / this |",
+        "| backend | median ms/frame | peak RSS (MB) | faster numpy / this |",
         "|---|---:|---:|---:|",
     ]
     rs = ratios(results)
@@ -118,13 +135,14 @@ def markdown(results: dict[str, dict], model: Path, repeats: int) -> str:
         if "error" in r:
             lines.append(f"| {label} | failed: {r['error']} | | |")
             continue
-        ratio = "1.00" if name == "numpy" else (f"{rs[f'numpy/{name}']:.2f}" if f"numpy/{name}" in rs else "")
+        ratio = f"{rs[f'numpy/{name}']:.2f}" if f"numpy/{name}" in rs else ""
         lines.append(f"| {label} | {r['median_ms']:.1f} | {r['peak_rss_mb']:.0f} | {ratio} |")
     return "\n".join(lines)
 
 
 def text(results: dict[str, dict], model: Path, repeats: int) -> str:
-    lines = [f"model {model} ({repeats} frames per backend, medians)"]
+    frames = max((len(r.get("times_ms", ())) for r in results.values()), default=repeats)
+    lines = [f"model {model} (median of {frames} frames per backend)"]
     for name, r in results.items():
         if "error" in r:
             lines.append(f"  {CONFIGS[name][0]:28s} FAILED: {r['error']}")
@@ -138,10 +156,10 @@ def text(results: dict[str, dict], model: Path, repeats: int) -> str:
     return "\n".join(lines)
 
 
-def profile_text(result: dict) -> str:
+def profile_text(result: dict, label: str) -> str:
     per_op = result.get("per_op_ms") or {}
     total = sum(per_op.values()) or 1.0
-    lines = ["numpy backend, time per op type (mean ms/frame):"]
+    lines = [f"{label}: time per op type (mean ms/frame):"]
     for op, ms in sorted(per_op.items(), key=lambda kv: -kv[1]):
         lines.append(f"  {op:24s} {ms:9.1f} ms  {100 * ms / total:5.1f} %")
     return "\n".join(lines)
@@ -152,6 +170,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--model", type=Path, default=None, help="a .tflite (default: the paper U-Net 512x512)")
     p.add_argument("--repeats", type=int, default=10, help="timed frames per backend (default 10)")
     p.add_argument("--warmup", type=int, default=1, help="untimed frames first (default 1)")
+    p.add_argument("--rounds", type=int, default=1, help="interleaved rounds over the backends (default 1)")
     p.add_argument(
         "--backends", default=",".join(CONFIGS), help=f"comma-separated subset of {','.join(CONFIGS)}"
     )
@@ -171,8 +190,8 @@ def main(argv: list[str] | None = None) -> int:
     if not model.is_file():
         print(f"benchmarks.inference: error: model {model}: no such file", file=sys.stderr)
         return 2
-    if args.repeats < 1:
-        print("benchmarks.inference: error: --repeats must be >= 1", file=sys.stderr)
+    if args.repeats < 1 or args.rounds < 1:
+        print("benchmarks.inference: error: --repeats and --rounds must be >= 1", file=sys.stderr)
         return 2
     names = [n.strip() for n in args.backends.split(",") if n.strip()]
     unknown = [n for n in names if n not in CONFIGS]
@@ -180,16 +199,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"benchmarks.inference: error: unknown backend {unknown[0]!r} ({','.join(CONFIGS)})",
               file=sys.stderr)  # fmt: skip
         return 2
-    results = {n: measure(n, model, args.repeats, args.warmup, args.profile) for n in names}
+    results: dict[str, dict] = {}
+    for _ in range(args.rounds):  # rounds interleave the backends, so a load spike hits all of them
+        for n in names:
+            results[n] = merge(results.get(n), measure(n, model, args.repeats, args.warmup, args.profile))
     if args.json:
         print(json.dumps({"model": str(model), "results": results, "ratios": ratios(results)}, indent=2))
     elif args.markdown:
         print(markdown(results, model, args.repeats))
     else:
         print(text(results, model, args.repeats))
-    if args.profile and "median_ms" in results.get("numpy", {}):
-        print()
-        print(profile_text(results["numpy"]))
+    for name in ("numpy", "numpy2"):
+        if args.profile and not args.json and "median_ms" in results.get(name, {}):
+            print()
+            print(profile_text(results[name], CONFIGS[name][0]))
     return 0 if all("error" not in r for r in results.values()) else 1
 
 

@@ -234,6 +234,15 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"config key model.watchdog_s: {cfg.model.watchdog_s} must be > 0")
     if cfg.mavlink.max_target_age_ms <= 0:
         raise ConfigError("config key mavlink.max_target_age_ms: must be > 0")
+    for dotted in ("mavlink.heartbeat_hz", "mavlink.telemetry_hz", "service.status_period_s"):
+        sec, key = dotted.split(".")
+        if getattr(getattr(cfg, sec), key) <= 0:
+            raise ConfigError(f"config key {dotted}: must be > 0")
+    if cfg.model.max_restarts < 1:
+        raise ConfigError(f"config key model.max_restarts: {cfg.model.max_restarts} must be >= 1")
+    if not 1 <= cfg.mavlink.source_component <= 255 or not 0 <= cfg.mavlink.target_system <= 255:
+        raise ConfigError("config keys mavlink.source_component (1..255) / mavlink.target_system (0..255): "
+                          "out of range")
 
 
 def _toml_value(v: Any) -> str:

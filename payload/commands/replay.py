@@ -305,6 +305,9 @@ def replay(
         "wall_s": round(stats.wall_s, 3),
         "fps": round(stats.fps, 3),
         "latency_ms": percentiles(rows),
+        "landing_frames": sum(r["landing_px"] is not None for r in rows),  # frames with a landing pixel
+        "last_landing_px": rows[-1]["landing_px"],
+        "last_clearance_px": rows[-1]["clearance_px"],
         "safety_prediction": round(final.safety_prediction, 6),
         "verdict": "safe" if perception.evaluator.vote.verdict else "unsafe",
         "settings": settings_summary(perception),
@@ -343,4 +346,10 @@ def print_summary(s: dict[str, Any]) -> None:
     print(
         f"settings θs {st['theta_safe']:.2f} θd {st['theta_danger']:.2f}, {e1}, {e2}, square {st['square']:g}"
     )
+    if s["last_landing_px"] is not None:
+        u, v = s["last_landing_px"]
+        last = f"last at ({u:.0f}, {v:.0f}) with {s['last_clearance_px']:.0f} px clearance"
+    else:
+        last = "none in the last frame"
+    print(f"landing  a landing pixel in {s['landing_frames']} of {s['frames']} frames; {last}")
     print(f"verdict  safety prediction {s['safety_prediction']:.2f} -> {s['verdict'].upper()}")

@@ -35,8 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def build_config(args: argparse.Namespace) -> Config:
-    """Config file, then the dedicated flags, then --set (last wins); ConfigError names the bad key."""
-    overrides: list[tuple[str, object]] = []
+    """Defaults < --config < --set < dedicated flags (as `payload replay`); ConfigError names the bad key."""
+    overrides: list[tuple[str, object]] = [parse_override(s) for s in args.set]
     for flag, key in (("source", "camera.source"), ("mavlink", "mavlink.connection"),
                       ("backend", "model.backend"), ("model", "model.path"),
                       ("status_file", "service.status_file")):
@@ -45,7 +45,6 @@ def build_config(args: argparse.Namespace) -> Config:
             overrides.append((key, value))
     if getattr(args, "loop", False):
         overrides.append(("camera.loop", "true"))
-    overrides += [parse_override(s) for s in args.set]
     cfg = load_config(args.config, overrides)
     if not cfg.camera.source:
         raise ConfigError("camera.source is empty: pass --source DEVICE_OR_VIDEO or set it in the config")
@@ -79,7 +78,10 @@ def main(args: argparse.Namespace) -> int:
     cfg = build_config(args)
     path = model_path(cfg)
     from payload.model.metadata import load_metadata
+    from payload.perception.pipeline import settings_from_config
     from payload.service.app import Service
 
-    service = Service(cfg, recipes=recipes_for(cfg, path), meta=load_metadata(path))
+    meta = load_metadata(path)
+    settings_from_config(cfg.perception, meta)  # bad thresholds are a start-up error, not a runtime one
+    service = Service(cfg, recipes=recipes_for(cfg, path), meta=meta)
     return asyncio.run(service.run())

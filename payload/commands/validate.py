@@ -86,7 +86,7 @@ def validate_video(
             geo = geo.with_model_size(p_safe.shape[1], p_safe.shape[0])
         scale = min(geo.sx, geo.sy)
         unsafe = configured.unsafe(p_safe, p_danger)
-        configured.judge(unsafe, square_side_mask_px(configured.settings.square, unsafe.shape, scale))
+        configured.judge(unsafe, square_side_mask_px(configured.settings.square, scale))
         sweep.update(p_safe, p_danger, scale)
         frames[0] += 1
         progress.update(frames[0])

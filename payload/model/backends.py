@@ -63,12 +63,57 @@ def _check_frame(spec: TensorSpec, frame: np.ndarray) -> np.ndarray:
     )
 
 
+_BLAS_SET = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+             "openblas_set_num_threads")  # fmt: skip
+_BLAS_GET = ("scipy_openblas_get_num_threads64_", "scipy_openblas_get_num_threads",
+             "openblas_get_num_threads")  # fmt: skip
+
+
+def _loaded_openblas() -> list[str]:
+    """Paths of the OpenBLAS libraries mapped into this process (Linux /proc; [] elsewhere)."""
+    try:
+        maps = Path("/proc/self/maps").read_text()
+    except OSError:
+        return []
+    paths = {line.split()[-1] for line in maps.splitlines() if "openblas" in line.lower() and "/" in line}
+    return sorted(paths)
+
+
+def blas_threads(n: int | None = None) -> int | None:
+    """Set (n given) and return numpy's OpenBLAS thread count; None when it is not OpenBLAS.
+
+    Process-wide. Why: the conv kernels run on BLAS, and OpenBLAS threads spin-wait; on the
+    2-core dev VM under load from other work, 2 BLAS threads ran the 3-stage U-Net 4.7x slower
+    than 1 (1650 vs 352 ms per frame).
+    """
+    np.zeros((2, 2)) @ np.zeros((2, 2))  # make sure numpy's BLAS is loaded
+    for path in _loaded_openblas():
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        setter = next((getattr(lib, f) for f in _BLAS_SET if hasattr(lib, f)), None)
+        getter = next((getattr(lib, f) for f in _BLAS_GET if hasattr(lib, f)), None)
+        if setter is None or getter is None:
+            continue
+        if n is not None:
+            setter(ctypes.c_int(n))
+        getter.restype = ctypes.c_int
+        return int(getter())
+    return None
+
+
 class NumpyBackend(Backend):
-    """payload's reader and executor: no dependency beyond numpy, bit-exact with BUILTIN_REF."""
+    """payload's reader and executor: no dependency beyond numpy, bit-exact with BUILTIN_REF.
+
+    threads: numpy's BLAS thread count (process-wide, see `blas_threads`); None leaves it alone.
+    """
 
     name = "numpy"
 
-    def __init__(self, model: str | Path | bytes, *, profile: bool = False) -> None:
+    def __init__(
+        self, model: str | Path | bytes, *, profile: bool = False, threads: int | None = None
+    ) -> None:
         from payload.model.executor import Executor
         from payload.model.reader import load_model
 
@@ -82,7 +127,8 @@ class NumpyBackend(Backend):
             for t, name in zip(self.graph.output_tensors(), self.executor.output_names, strict=True)
         ]
         self.notes: list[str] = []
-        self.detail = "numpy emulator"
+        blas = blas_threads(threads) if threads is not None else blas_threads()
+        self.detail = "numpy emulator" + (f" ({blas} BLAS thread{'s' if blas != 1 else ''})" if blas else "")
 
     def infer(self, frame: np.ndarray) -> InferenceResult:
         x = _check_frame(self.input, frame)
@@ -98,10 +144,11 @@ def _spec_of(tensor: Any) -> TensorSpec:
     return TensorSpec(tensor.name, tuple(int(d) for d in tensor.shape), np.dtype(tensor.dtype), scale, zp)
 
 
-def _unique(names: list[str]) -> list[str]:
+def _unique(details: list[dict[str, Any]]) -> list[str]:
+    """Output names; a repeated name gets `:tensor_index`, as the executor names it."""
     out: list[str] = []
-    for n in names:
-        out.append(f"{n}:{len(out)}" if n in out else n)
+    for d in details:
+        out.append(f"{d['name']}:{d['index']}" if d["name"] in out else d["name"])
     return out
 
 
@@ -163,7 +210,7 @@ class LiteRTBackend(Backend):
         self.input = _spec_from_details(ins[0])
         outs = self._interp.get_output_details()
         self._out_index = [d["index"] for d in outs]
-        names = _unique([d["name"] for d in outs])
+        names = _unique(outs)
         self.outputs = [
             _spec_from_details(d, name) for d, name in zip(outs, names, strict=True)
         ]
@@ -263,7 +310,7 @@ def open_backend(
     if not path.is_file():
         raise ModelError(f"model {path}: no such file")
     if kind == "numpy":
-        return NumpyBackend(path)
+        return NumpyBackend(path, threads=threads)
     if kind == "litert":
         return LiteRTBackend(path, threads=threads, resolver=resolver)
     if kind == "edgetpu":
@@ -275,7 +322,7 @@ def _open_auto(path: Path, *, threads: int, device: str, resolver: str) -> Backe
     attempts = (
         ("edgetpu", lambda: open_edgetpu(path, threads=threads, device=device)),
         ("litert", lambda: LiteRTBackend(path, threads=threads, resolver=resolver)),
-        ("numpy", lambda: NumpyBackend(path)),
+        ("numpy", lambda: NumpyBackend(path, threads=threads)),
     )
     reasons: list[tuple[str, PayloadError]] = []
     for name, opener in attempts:

@@ -226,6 +226,8 @@ def check_op(op: Operator, graph: Graph) -> tuple[str, list[str]]:
 
 
 def _check_op(op: Operator, graph: Graph) -> tuple[str, list[str]]:
+    if op.opcode == "CUSTOM" and op.options.get("custom_code") == "edgetpu-custom-op":
+        return "", ["already compiled: an Edge TPU subgraph"]
     if op.opcode not in SUPPORTED_OPS:
         return UNSUPPORTED_HINTS.get(op.opcode, f"{op.opcode} is not in the Edge TPU op table"), []
     skip = NON_ACTIVATION_INPUTS.get(op.opcode, set())

@@ -4,7 +4,8 @@ Buffer plan: every non-constant tensor gets a slot; constants are bound once at 
 records each tensor's last consumer so a frame's intermediates are released as soon as nothing
 reads them any more (peak memory is the widest cut of the graph, not the sum of all tensors).
 Kernels return their outputs (the `ops.prepare` contract), so numpy owns the allocations; the
-executor never copies an activation.
+executor never copies an activation. Ops that are functions of one 8-bit value per channel (or of
+a 2-class pixel) are replaced at load by exact lookup tables computed with their own kernel.
 """
 
 from __future__ import annotations
@@ -230,8 +231,9 @@ class Executor:
     preserve_all: keep every intermediate of the last run (`tensor(i)`, `intermediates()`) for
     per-op cross-checks against another interpreter. profile: record per-op wall times
     (`op_ms`, in op order) on each run. prepare: the kernel factory (default: the numpy kernels).
-    lookup_tables: run elementwise 8-bit ops (PRELU, LEAKY_RELU, RELU*, LOGISTIC, TANH) as exact
-    [C, 256] tables built from their own kernel at load (`lut_kernel`).
+    lookup_tables: run elementwise 8-bit ops (PRELU, LEAKY_RELU, RELU*, LOGISTIC, TANH) and the
+    2-class SOFTMAX as exact tables built from their own kernel at load (`lut_kernel`,
+    `pair_table_kernel`); `lut_ops` lists the ops that run that way.
     """
 
     def __init__(

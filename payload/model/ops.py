@@ -142,7 +142,9 @@ def _weight_quant(c: _Ctx, w: Tensor, channels: int) -> tuple[np.ndarray, int]:
     if scales.size not in (1, channels):
         raise c.fail(f"weights {w.name!r} have {scales.size} scales for {channels} output channels")
     if np.any(zps != zps[0]):
-        raise c.fail(f"weights {w.name!r} have per-channel zero points; only symmetric per-channel is supported")
+        raise c.fail(
+            f"weights {w.name!r} have per-channel zero points; only symmetric per-channel is supported"
+        )
     if scales.size > 1 and zps[0] != 0:
         raise c.fail(f"per-channel weights {w.name!r} must have zero point 0")
     return np.broadcast_to(scales, (channels,)).copy(), int(zps[0])
@@ -190,6 +192,11 @@ def _geometry(c: _Ctx, in_hw, k_hw, out: Tensor, *, dilation=True):
     dh, dw = (int(c.opt("dilation_h_factor", 1)), int(c.opt("dilation_w_factor", 1))) if dilation else (1, 1)
     if min(sh, sw, dh, dw) < 1:
         raise c.fail(f"strides ({sh}, {sw}) and dilations ({dh}, {dw}) must be >= 1")
+    if out.shape[0] != c.input(0).shape[0]:
+        raise c.fail(f"output batch {out.shape[0]} != input batch {c.input(0).shape[0]}")
+    for size, k, d in ((in_hw[0], k_hw[0], dh), (in_hw[1], k_hw[1], dw)):
+        if (k - 1) * d + 1 > 2 * size + 1:  # taps that can only ever land in padding
+            raise c.fail(f"kernel {k} with dilation {d} spans more than twice the input size {size}")
     oh = conv.out_size(in_hw[0], k_hw[0], sh, dh, padding)
     ow = conv.out_size(in_hw[1], k_hw[1], sw, dw, padding)
     if oh < 1 or ow < 1 or tuple(out.shape[1:3]) != (oh, ow):
@@ -232,8 +239,18 @@ def _prepare_conv2d(c: _Ctx) -> Kernel:
     def run(inputs: list[np.ndarray | None]) -> list[np.ndarray]:
         return [
             conv.conv2d(
-                inputs[0], w_cols, bias, kernel=(kh, kw), stride=stride, dilation=dil, out_hw=out_hw, pad=pad,
-                zp_in=zp_in, center=center, requant=requant, strip=strip,
+                inputs[0],
+                w_cols,
+                bias,
+                kernel=(kh, kw),
+                stride=stride,
+                dilation=dil,
+                out_hw=out_hw,
+                pad=pad,
+                zp_in=zp_in,
+                center=center,
+                requant=requant,
+                strip=strip,
             )
         ]
 
@@ -257,8 +274,17 @@ def _prepare_depthwise(c: _Ctx) -> Kernel:
     def run(inputs: list[np.ndarray | None]) -> list[np.ndarray]:
         return [
             conv.depthwise_conv2d(
-                inputs[0], w_taps, bias, kernel=(kh, kw), stride=stride, dilation=dil, out_hw=out_hw, pad=pad,
-                zp_in=zp_in, depth_multiplier=mult, requant=requant,
+                inputs[0],
+                w_taps,
+                bias,
+                kernel=(kh, kw),
+                stride=stride,
+                dilation=dil,
+                out_hw=out_hw,
+                pad=pad,
+                zp_in=zp_in,
+                depth_multiplier=mult,
+                requant=requant,
             )
         ]
 
@@ -286,6 +312,8 @@ def _prepare_transpose_conv(c: _Ctx) -> Kernel:
     oh, ow = out_shape[1:3]
     if (conv.out_size(oh, kh, sh, 1, padding), conv.out_size(ow, kw, sw, 1, padding)) != tuple(x.shape[1:3]):
         raise c.fail(f"input {list(x.shape)} is inconsistent with output_shape {list(out_shape)}")
+    if sh > oh or sw > ow or kh * kw * ci * sh * sw * o > 2**26:
+        raise c.fail(f"strides ({sh}, {sw}) with a {kh}x{kw} kernel are too large for output {oh}x{ow}")
     pad = (conv.pad_before(oh, kh, sh, 1, x.shape[1]), conv.pad_before(ow, kw, sw, 1, x.shape[2]))
     w_scales, zp_w = _weight_quant(c, w, o)
     requant = _conv_requant(c, x, w_scales, out, per_channel_double=x.dtype == np.int8)
@@ -298,7 +326,14 @@ def _prepare_transpose_conv(c: _Ctx) -> Kernel:
     def run(inputs: list[np.ndarray | None]) -> list[np.ndarray]:
         return [
             conv.transpose_conv(
-                inputs[2], w_mat, bias, kernel=(kh, kw), stride=(sh, sw), out_hw=(oh, ow), pad=pad, zp_in=zp_in,
+                inputs[2],
+                w_mat,
+                bias,
+                kernel=(kh, kw),
+                stride=(sh, sw),
+                out_hw=(oh, ow),
+                pad=pad,
+                zp_in=zp_in,
                 requant=requant,
             )
         ]
@@ -338,7 +373,9 @@ def _prepare_fully_connected(c: _Ctx) -> Kernel:
     out_shape = tuple(out.shape)
 
     def run(inputs: list[np.ndarray | None]) -> list[np.ndarray]:
-        return [conv.fully_connected(inputs[0], w_cols, bias, center=center, out_shape=out_shape, requant=requant)]
+        return [
+            conv.fully_connected(inputs[0], w_cols, bias, center=center, out_shape=out_shape, requant=requant)
+        ]
 
     return run
 
@@ -372,8 +409,12 @@ def _prepare_prelu(c: _Ctx) -> Kernel:
         ch = const_alpha.shape[-1] if const_alpha.ndim else 1
         codes = activations.all_codes(x.dtype)[None, :]
         tables = activations.prelu(
-            np.broadcast_to(codes, (ch, 256)).T.copy(), const_alpha.reshape(1, ch), zp_in=zp_in, zp_out=zp_out,
-            pos=m1, neg=m2,
+            np.broadcast_to(codes, (ch, 256)).T.copy(),
+            const_alpha.reshape(1, ch),
+            zp_in=zp_in,
+            zp_out=zp_out,
+            pos=m1,
+            neg=m2,
         ).T.copy()
         if ch > 1 and (not x.shape or x.shape[-1] != ch):
             raise c.fail(f"alpha shape {list(a.shape)} does not match input {list(x.shape)}")
@@ -423,7 +464,9 @@ def _prepare_relu(c: _Ctx) -> Kernel:
     a_min, a_max = _RELU_BOUNDS[c.op.opcode]
     lo = max(qmin, quantize_f32(a_min, s_out, zp_out))
     hi = qmax if a_max is None else min(qmax, quantize_f32(a_max, s_out, zp_out))
-    table = activations.relu_x(activations.all_codes(dtype), zp_in=zp_in, zp_out=zp_out, multiplier=m, lo=lo, hi=hi)
+    table = activations.relu_x(
+        activations.all_codes(dtype), zp_in=zp_in, zp_out=zp_out, multiplier=m, lo=lo, hi=hi
+    )
 
     def run(inputs: list[np.ndarray | None]) -> list[np.ndarray]:
         return [activations.lookup(inputs[0], table)]
@@ -456,8 +499,10 @@ def _prepare_pool(c: _Ctx) -> Kernel:
     c.eight_bit(x)
     if x.dtype != out.dtype or c.qparams(x) != c.qparams(out):
         raise c.fail("input and output must share type, scale and zero point")
-    if len(x.shape) != 4:
-        raise c.fail(f"expected a 4-D input, got {list(x.shape)}")
+    if len(x.shape) != 4 or len(out.shape) != 4 or out.shape[3] != x.shape[3]:
+        raise c.fail(
+            f"expected 4-D input and output with equal depth, got {list(x.shape)} -> {list(out.shape)}"
+        )
     kh, kw = int(c.opt("filter_height", 1)), int(c.opt("filter_width", 1))
     if min(kh, kw) < 1:
         raise c.fail(f"filter size {kh}x{kw} is invalid")
@@ -506,7 +551,13 @@ def _prepare_concatenation(c: _Ctx) -> Kernel:
         else:
             k = np.float32(np.float32(s) * (np.float32(1.0) / np.float32(s_out)))
             steps.append((k, np.float32(np.float32(-zp) * k)))
-    if sum(int(np.prod(c.input(p).shape[axis : axis + 1])) for p in range(len(steps))) != out.shape[axis]:
+    for p in range(len(steps)):
+        shp = list(c.input(p).shape)
+        if len(shp) != rank or any(
+            a != b for k, (a, b) in enumerate(zip(shp, out.shape, strict=True)) if k != axis
+        ):
+            raise c.fail(f"input {c.input(p).name!r} shape {shp} does not fit output {list(out.shape)}")
+    if sum(c.input(p).shape[axis] for p in range(len(steps))) != out.shape[axis]:
         raise c.fail("input sizes along the axis do not add up to the output")
 
     def run(inputs: list[np.ndarray | None]) -> list[np.ndarray]:
@@ -558,7 +609,9 @@ def _prepare_mul(c: _Ctx) -> Kernel:
 
     def run(inputs: list[np.ndarray | None]) -> list[np.ndarray]:
         return [
-            elementwise.mul(inputs[0], inputs[1], zp1=zp1, zp2=zp2, m=m, zp_out=zp_out, lo=lo, hi=hi, dtype=out.dtype)
+            elementwise.mul(
+                inputs[0], inputs[1], zp1=zp1, zp2=zp2, m=m, zp_out=zp_out, lo=lo, hi=hi, dtype=out.dtype
+            )
         ]
 
     return run
@@ -586,7 +639,9 @@ def _prepare_quantize(c: _Ctx) -> Kernel:
 
         return run_flip
 
-    table = elementwise.requantize(activations.all_codes(x.dtype), zp_in=zp_in, zp_out=zp_out, m=m, dtype=dtype)
+    table = elementwise.requantize(
+        activations.all_codes(x.dtype), zp_in=zp_in, zp_out=zp_out, m=m, dtype=dtype
+    )
 
     def run(inputs: list[np.ndarray | None]) -> list[np.ndarray]:
         return [activations.lookup(inputs[0], table)]
@@ -599,6 +654,8 @@ def _prepare_dequantize(c: _Ctx) -> Kernel:
     c.eight_bit(x)
     if out.dtype != np.float32:
         raise c.fail(f"output is {out.dtype.name}, expected float32")
+    if tuple(x.shape) != tuple(out.shape):
+        raise c.fail(f"output shape {list(out.shape)} != input shape {list(x.shape)}")
     s, zp = c.qparams(x)
 
     def run(inputs: list[np.ndarray | None]) -> list[np.ndarray]:
@@ -679,8 +736,10 @@ def _prepare_pad(c: _Ctx) -> Kernel:
 def _resize_common(c: _Ctx):
     x, out = c.input(0), c.output()
     c.eight_bit(x)
-    if len(x.shape) != 4 or x.dtype != out.dtype:
+    if len(x.shape) != 4 or len(out.shape) != 4 or x.dtype != out.dtype:
         raise c.fail("expected a 4-D input and an output of the same type")
+    if (x.shape[0], x.shape[3]) != (out.shape[0], out.shape[3]):
+        raise c.fail(f"output {list(out.shape)} must keep the batch and depth of input {list(x.shape)}")
     size = np.asarray(c.const(1, "size")).ravel()
     if size.size != 2 or tuple(int(v) for v in size) != tuple(out.shape[1:3]):
         raise c.fail(f"size {size.tolist()} does not match output {list(out.shape)}")

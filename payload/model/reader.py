@@ -312,7 +312,9 @@ _FIELDS_CACHE: dict[type, list[str]] = {}
 def _option_fields(cls: type) -> list[str]:
     if cls not in _FIELDS_CACHE:
         _FIELDS_CACHE[cls] = [
-            m for m, f in vars(cls).items() if callable(f) and not m.startswith("_") and not _SKIP_METHODS.match(m)
+            m
+            for m, f in vars(cls).items()
+            if callable(f) and not m.startswith("_") and not _SKIP_METHODS.match(m)
         ]
     return _FIELDS_CACHE[cls]
 
@@ -340,11 +342,19 @@ def validate_graph(graph: Graph) -> None:
                 "export the model with a fixed batch size and input size"
             )
     for t in graph.tensors:
+        if not t.is_constant and 0 in t.shape:
+            raise ModelError(f"tensor {t.name!r} is empty (shape {list(t.shape)})")
         if not t.is_constant and int(np.prod(t.shape, dtype=np.int64)) > MAX_ACTIVATION_ELEMENTS:
-            raise ModelError(f"tensor {t.name!r} has {int(np.prod(t.shape, dtype=np.int64))} elements, too large to run")
+            raise ModelError(
+                f"tensor {t.name!r} has {int(np.prod(t.shape, dtype=np.int64))} elements, too large to run"
+            )
     produced = set(graph.inputs)
     for op in graph.operators:
         where = f"op {op.index} {op.opcode}"
+        if op.opcode == "CUSTOM":
+            code = op.options.get("custom_code", "")
+            hint = "; an Edge TPU-compiled model runs on the edgetpu backend" if "edgetpu" in code else ""
+            raise ModelError(f"{where}: custom operator {code!r} is not supported by the numpy runtime{hint}")
         if op.opcode not in SUPPORTED:
             raise ModelError(f"{where}: operator {op.opcode} is not supported by the numpy runtime")
         if op.version not in SUPPORTED[op.opcode]:
@@ -383,7 +393,9 @@ def _check_types(graph: Graph, op: Operator, where: str) -> None:
         if t.is_constant:
             if t.dtype in EIGHT_BIT or t.dtype in _INT_CONSTANT_OK:
                 continue
-            raise ModelError(f"{where}: constant {describe(t)}; float ops are not supported (quantize the model)")
+            raise ModelError(
+                f"{where}: constant {describe(t)}; float ops are not supported (quantize the model)"
+            )
         if op.opcode == "QUANTIZE" and pos == 0 and t.dtype == np.float32:
             continue
         _check_activation(t, where, "input")
@@ -401,15 +413,21 @@ def _check_activation(t: Tensor, where: str, role: str) -> None:
             "(convert with full-integer quantization)"
         )
     if t.dtype not in EIGHT_BIT:
-        raise ModelError(f"{where}: {role} tensor {t.name!r} is {t.dtype.name}; only 8-bit activations are supported")
+        raise ModelError(
+            f"{where}: {role} tensor {t.name!r} is {t.dtype.name}; only 8-bit activations are supported"
+        )
     q = t.quant
     if q is None:
         raise ModelError(f"{where}: {role} tensor {t.name!r} has no quantization parameters")
     if q.per_channel:
-        raise ModelError(f"{where}: {role} tensor {t.name!r} is per-channel quantized; activations must be per-tensor")
+        raise ModelError(
+            f"{where}: {role} tensor {t.name!r} is per-channel quantized; activations must be per-tensor"
+        )
     scale, zp = float(q.scale[0]), int(q.zero_point[0])
     lo, hi = (-128, 127) if t.dtype == np.int8 else (0, 255)
     if not (np.isfinite(scale) and scale > 0):
         raise ModelError(f"{where}: {role} tensor {t.name!r} has invalid scale {scale}")
     if not lo <= zp <= hi:
-        raise ModelError(f"{where}: {role} tensor {t.name!r} zero point {zp} is outside the {t.dtype.name} range")
+        raise ModelError(
+            f"{where}: {role} tensor {t.name!r} zero point {zp} is outside the {t.dtype.name} range"
+        )

@@ -1,6 +1,7 @@
 """Draw a FrameDecision onto its source frame: what `payload replay --out` writes.
 
-Red tint: unsafe pixels after E1/E2 (mapped back to the source crop). Grey lines: the crop the model
+Red tint: confidently dangerous pixels; orange: the other unsafe pixels after E1/E2 (uncertain, or
+added by E1/E2); both mapped back onto the source crop. Grey lines: the crop the model
 sees. The central square: white when the frame judges the site safe, black when not. Top left: the
 running safety prediction and the video verdict so far, the square's safe fraction and the FPS.
 Green cross and circle: the landing pixel and its clearance.
@@ -15,6 +16,7 @@ from payload.perception.pipeline import FrameDecision
 from payload.perception.verdict import video_verdict
 
 RED = (0, 0, 255)
+ORANGE = (0, 165, 255)
 WHITE = (255, 255, 255)
 BLACK = (0, 0, 0)
 GREEN = (0, 255, 0)
@@ -30,11 +32,14 @@ def annotate(frame: np.ndarray, decision: FrameDecision, fps: float | None = Non
     geo = decision.geometry
     if geo is not None:
         crop = out[geo.y0 : geo.y0 + geo.crop_h, geo.x0 : geo.x0 + geo.crop_w]
-        mask = cv2.resize(
-            decision.unsafe_mask.view(np.uint8), (geo.crop_w, geo.crop_h), interpolation=cv2.INTER_NEAREST
-        )
-        tint = np.empty_like(crop)
-        tint[:] = RED
+        size = (geo.crop_w, geo.crop_h)
+        unsafe = decision.unsafe_mask
+        colours = np.empty((*unsafe.shape, 3), np.uint8)
+        colours[:] = ORANGE  # unsafe but not confidently dangerous: uncertain, or added by E1/E2
+        if decision.danger_mask is not None and decision.danger_mask.shape == unsafe.shape:
+            colours[decision.danger_mask] = RED
+        mask = cv2.resize(unsafe.view(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+        tint = cv2.resize(colours, size, interpolation=cv2.INTER_NEAREST)
         tinted = cv2.addWeighted(crop, 0.55, tint, 0.45, 0.0)
         cv2.copyTo(tinted, mask, crop)
         cv2.rectangle(out, (geo.x0, geo.y0), (geo.x0 + geo.crop_w - 1, geo.y0 + geo.crop_h - 1), GREY, 1)

@@ -110,7 +110,8 @@ def _fallback_exact(safe: np.ndarray, min_clearance: float) -> LandingChoice | N
     if best < min_clearance or best <= 0:
         return None
     h, w = safe.shape
-    ys, xs = np.nonzero(dist >= best - TIE_PX)
+    ys, xs = np.nonzero(dist >= max(best - TIE_PX, min_clearance))  # never below the minimum
     i = int(np.argmin((xs - (w - 1) / 2.0) ** 2 + (ys - (h - 1) / 2.0) ** 2))
     x, y = int(xs[i]), int(ys[i])
-    return LandingChoice(x, y, exact_clearance(safe, x, y, best))
+    c = exact_clearance(safe, x, y, best)
+    return LandingChoice(x, y, c) if c >= min_clearance else None  # float32 transform vs exact: unsafe

@@ -93,7 +93,7 @@ def settings_from_config(cfg: PerceptionConfig, meta: ModelMetadata) -> PostSett
     )
 
 
-def square_side_mask_px(square: float, mask_shape: tuple[int, ...], mask_px_per_source_px: float) -> float:
+def square_side_mask_px(square: float, mask_px_per_source_px: float) -> float:
     """The central square's side in mask pixels (a fraction of the shorter side, or source pixels)."""
     if square <= 1:
         return square
@@ -206,7 +206,7 @@ class Perception:
             geo = geo.with_model_size(mask_w, mask_h)
         to_mask = max(geo.sx, geo.sy)  # mask pixels per source pixel, conservative
         t2 = time.perf_counter()
-        side = square_side_mask_px(self.settings.square, unsafe.shape, min(geo.sx, geo.sy))
+        side = square_side_mask_px(self.settings.square, min(geo.sx, geo.sy))
         frac, ok, prediction, box = self.evaluator.judge(unsafe, side)
         t3 = time.perf_counter()
         timings["verdict"] = (t3 - t2) * 1e3

@@ -32,6 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from payload.errors import InputError
+from payload.perception.e1 import box_blur_unsafe
+from payload.perception.masks import unsafe_mask
 from payload.perception.pipeline import PostSettings, SiteEvaluator, square_side_mask_px
 from payload.perception.verdict import video_verdict
 
@@ -134,24 +136,36 @@ def _parse_toml(path: Path, text: str) -> list[ManifestEntry]:
 
 
 class SweepEvaluator:
-    """Every (post-processing combination, θs) setting for one video, fed the same planes per frame."""
+    """Every (post-processing combination, θs) setting for one video, fed the same planes per frame.
+
+    Per θs the threshold mask and its E1 blur are computed once and shared by the four
+    combinations; each setting keeps its own E2 window and vote. Equivalent to one
+    `SiteEvaluator` per setting (tested), at a quarter of the mask work.
+    """
 
     def __init__(self, base: PostSettings, thetas: tuple[float, ...] = SWEEP) -> None:
-        self.keys: list[tuple[str, float]] = []
-        self.evaluators: list[SiteEvaluator] = []
+        self.base = base
+        self.thetas = thetas
+        self.evaluators: dict[tuple[str, float], SiteEvaluator] = {}
         for combo, (e1, e2) in COMBOS.items():
             for t in thetas:
                 s = dataclasses.replace(base, theta_safe=t, theta_danger=round(1.0 - t, 10), e1=e1, e2=e2)
-                self.keys.append((combo, t))
-                self.evaluators.append(SiteEvaluator(s))
+                self.evaluators[(combo, t)] = SiteEvaluator(s)
 
     def update(self, p_safe: np.ndarray, p_danger: np.ndarray, mask_px_per_source_px: float) -> None:
-        for ev in self.evaluators:
-            unsafe = ev.unsafe(p_safe, p_danger)
-            ev.judge(unsafe, square_side_mask_px(ev.settings.square, unsafe.shape, mask_px_per_source_px))
+        side = square_side_mask_px(self.base.square, mask_px_per_source_px)
+        for t in self.thetas:
+            raw = unsafe_mask(p_safe, p_danger, t, round(1.0 - t, 10))
+            blurred = box_blur_unsafe(raw, self.base.e1_kernel, self.base.e1_threshold)
+            for combo, (e1, e2) in COMBOS.items():
+                ev = self.evaluators[(combo, t)]
+                mask = blurred if e1 else raw
+                if e2:
+                    mask = ev.history.push(mask)
+                ev.judge(mask, side)
 
     def predictions(self) -> dict[tuple[str, float], float]:
-        return {k: ev.vote.prediction for k, ev in zip(self.keys, self.evaluators, strict=True)}
+        return {k: ev.vote.prediction for k, ev in self.evaluators.items()}
 
 
 @dataclass

@@ -102,6 +102,7 @@ class Service:
         self._interval_next = 0.0
         self.interval_requests = 0  # how many SET_MESSAGE_INTERVAL commands were sent (for tests/status)
         self.stale_dropped = 0
+        self._errors: dict[str, int] = {}
         self.no_target_reason = ""
         self._stop = asyncio.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -169,12 +170,25 @@ class Service:
                 self.perception = self.perception_factory(self.meta, self.cfg.perception, sup.input)
                 self._perception_gen = sup.generation
             perception = self.perception
-            result = await loop.run_in_executor(pool, self._pre_and_infer, perception, frame.image)
+            try:
+                result = await loop.run_in_executor(pool, self._pre_and_infer, perception, frame.image)
+            except Exception as exc:  # a frame the pipeline cannot take: skip it, keep running
+                self._frame_error("inference", exc)
+                continue
             if result is None:
                 self.health.inference_failures += 1
                 continue
             self.health.on_processed(time.monotonic(), result.invoke_ms)
             _put_latest(self._results, (frame, result, perception))
+
+    def _frame_error(self, stage: str, exc: Exception) -> None:
+        """Count a per-frame failure; log the first of a kind and then every 100th."""
+        self.health.inference_failures += stage == "inference"
+        key = f"{stage}:{type(exc).__name__}"
+        n = self._errors.get(key, 0) + 1
+        self._errors[key] = n
+        if n == 1 or n % 100 == 0:
+            log.error("%s: frame skipped (%d so far): %s: %s", stage, n, type(exc).__name__, exc)
 
     # decision ---------------------------------------------------------------------------------
     def _intrinsics_for(self, shape: tuple[int, ...]) -> Any:
@@ -214,7 +228,11 @@ class Service:
             if reason != self.no_target_reason:
                 log.info("decision: no target: %s", reason)
             self.no_target_reason = reason
-            self.announcer.update("site", "none", mm.SEVERITY["warning"], "no safe landing site")
+            if decision.landing_px is None:
+                self.announcer.update("site", "none", mm.SEVERITY["warning"], "no safe landing site")
+            else:
+                self.announcer.update("site", f"blocked:{reason}", mm.SEVERITY["warning"],
+                                      f"no target: {reason}")
             return None
         self.no_target_reason = ""
         self.announcer.update("site", "ok", mm.SEVERITY["info"], "landing site found")
@@ -223,7 +241,11 @@ class Service:
     async def _decision_task(self) -> None:
         while True:
             frame, result, perception = await self._results.get()
-            out = self._decide(frame, result, perception)
+            try:
+                out = self._decide(frame, result, perception)
+            except Exception as exc:  # uncertain means no target
+                self._frame_error("decision", exc)
+                out = None
             if out is None:
                 while not self._targets.empty():  # a target from an earlier frame must not go out now
                     self._targets.get_nowait()

@@ -22,6 +22,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+import numpy as np
+
 from payload.model.backend import Backend, InferenceResult, TensorSpec
 
 log = logging.getLogger(__name__)
@@ -70,15 +72,14 @@ def _worker_main(recipe: BackendRecipe, conn: Any) -> None:
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
         return
     try:  # one warm-up invoke: first-call costs, and a measure of how long an invoke takes here
-        import numpy as np
-
         t0 = time.perf_counter()
-        backend.infer(np.zeros(backend.input.shape, backend.input.dtype))
+        res = backend.infer(np.zeros(backend.input.shape, backend.input.dtype))
         warm_s = time.perf_counter() - t0
     except Exception as exc:
         conn.send(("error", f"warm-up invoke failed: {type(exc).__name__}: {exc}"))
         return
-    conn.send(("ready", backend.name, backend.input, warm_s))
+    out_spec = _compact_output(backend, res)
+    conn.send(("ready", backend.name, backend.input, warm_s, out_spec))
     while True:
         try:
             item = conn.recv()
@@ -87,10 +88,28 @@ def _worker_main(recipe: BackendRecipe, conn: Any) -> None:
         if item is None:
             break
         try:
-            conn.send(("ok", backend.infer(item)))
+            res = backend.infer(item)
+            if out_spec is not None:  # the raw first output (often uint8): 4x less to pickle than floats
+                conn.send(("raw", res.outputs[out_spec.name], res.invoke_ms))
+            else:
+                conn.send(("ok", InferenceResult({}, res.probabilities, res.invoke_ms)))
         except Exception as exc:
             conn.send(("fail", f"{type(exc).__name__}: {exc}"))
     backend.close()
+
+
+def _compact_output(backend: Backend, res: InferenceResult) -> TensorSpec | None:
+    """The first output's spec when the probabilities are exactly its dequantized values, else None."""
+    from payload.model.backends import probabilities
+
+    specs = getattr(backend, "outputs", None)
+    if not specs or specs[0].name not in res.outputs:
+        return None
+    try:
+        same = np.array_equal(probabilities(specs[0], res.outputs[specs[0].name]), res.probabilities)
+    except Exception:
+        return None
+    return specs[0] if same else None
 
 
 class InferenceSupervisor:
@@ -128,6 +147,7 @@ class InferenceSupervisor:
         self._delay = backoff_s[0]
         self._retry_at = 0.0
         self._timed_out = False
+        self._out_spec: TensorSpec | None = None
 
     @property
     def recipe(self) -> Any:
@@ -163,7 +183,7 @@ class InferenceSupervisor:
             self._kill()
             self._failed(f"backend {self.recipe.label} did not open: {why}")
             return False
-        _, self.backend_name, self.input, warm_s = reply
+        _, self.backend_name, self.input, warm_s, self._out_spec = reply
         # a slow CPU fallback must not trip a watchdog sized for the Edge TPU
         self.invoke_timeout_s = max(self.watchdog_s, WARMUP_FACTOR * warm_s)
         self.generation += 1
@@ -244,10 +264,15 @@ class InferenceSupervisor:
                    if stuck else f"worker died (exit {proc.exitcode if proc else None})")
             self._failed(why)
             return None
-        if reply[0] == "ok":
+        if reply[0] in ("ok", "raw"):
             self.failures = 0
             self._delay = self.backoff_s[0]
-            return reply[1]
+            if reply[0] == "ok":
+                return reply[1]
+            from payload.model.backends import probabilities
+
+            spec, raw = self._out_spec, reply[1]
+            return InferenceResult({spec.name: raw}, probabilities(spec, raw), reply[2])
         self._kill()
         self._failed(f"inference failed: {reply[1]}")
         return None

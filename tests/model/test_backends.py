@@ -258,3 +258,16 @@ print(b.name, r.probabilities.shape)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "numpy (256, 256, 2)"
+
+
+def test_numpy_backend_sets_the_blas_thread_count():
+    before = backends.blas_threads()
+    if before is None:
+        pytest.skip("numpy is not linked against OpenBLAS here (the wheels are)")
+    try:
+        b = open_backend(SMALL, "numpy", threads=1)
+        assert backends.blas_threads() == 1 and b.detail == "numpy emulator (1 BLAS thread)"
+        open_backend(SMALL, "numpy", threads=2)
+        assert backends.blas_threads() == 2
+    finally:
+        backends.blas_threads(before)

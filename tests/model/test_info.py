@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from tflite_builder import TensorSpec as TS
 from tflite_builder import single_op_model
 
@@ -16,6 +18,7 @@ from payload.cli import main
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "models"
 PAPER = FIXTURES / "unet_paper.tflite"
+SMALL_BYTES = (FIXTURES / "unet_3stage.tflite").read_bytes()
 
 
 def run(capsys, *argv: str) -> tuple[int, str, str]:
@@ -148,3 +151,21 @@ def test_console_script_exit_code(tmp_path):
     out = subprocess.run([sys.executable, "-m", "payload", "info", str(bad)], capture_output=True, text=True)
     assert out.returncode == 2
     assert out.stderr.startswith("payload info: error: ") and "Traceback" not in out.stderr
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.integers(0, 12287), st.integers(0, 255)), min_size=1, max_size=6))
+def test_info_on_mutated_models_never_crashes(edits):
+    """Bytes changed where the tables live (head and tail): described, or a one-line ModelError."""
+    from payload.errors import PayloadError
+    from payload.model.reader import load_model
+    from payload.model.summary import format_text, summarize
+
+    data = bytearray(SMALL_BYTES)
+    for pos, value in edits:
+        data[pos if pos < 4096 else len(data) - 1 - (pos - 4096)] = value
+    try:
+        summary = summarize(load_model(bytes(data), validate=False))
+    except PayloadError:
+        return
+    assert format_text(summary) and json.dumps(summary.to_dict())

@@ -157,6 +157,18 @@ def test_ops_that_map(case):
     assert case() == ""
 
 
+def test_a_compiled_model_is_recognised():
+    g = G()
+    g.t("x", (1, 8, 8, 1), np.uint8)
+    g.t("y", (1, 8, 8, 2), np.uint8)
+    g.t("z", (1, 8, 8, 2), np.uint8)
+    g.op("CUSTOM", ["x"], ["y"], custom_code="edgetpu-custom-op")
+    g.op("SOFTMAX", ["y"], ["z"], 2, beta=1.0)
+    r = edgetpu_report(g.graph())
+    assert r.ops[0].on_tpu and r.ops[0].warnings == ("already compiled: an Edge TPU subgraph",)
+    assert r.cut_index == 1
+
+
 def test_dynamic_model_input_maps_nothing():
     g = G()
     g.t("x", (1, 8, 8, 4), sig=(-1, 8, 8, 4))

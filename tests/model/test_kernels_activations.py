@@ -85,15 +85,23 @@ def test_large_leaky_relu():
 
 
 @settings(max_examples=40, deadline=None)
-@given(shape=SHAPES, dtype=DTYPES, op=st.sampled_from(["RELU", "RELU6", "RELU_N1_TO_1"]),
-       seed=st.integers(0, 2**32 - 1))
+@given(
+    shape=SHAPES,
+    dtype=DTYPES,
+    op=st.sampled_from(["RELU", "RELU6", "RELU_N1_TO_1"]),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_standalone_relu_matches_reference(shape, dtype, op, seed):
     rng = np.random.default_rng(seed)
     s_in, zp_in = float(rng.uniform(0.005, 0.1)), _zp(rng, dtype)
     s_out, zp_out = float(s_in * rng.uniform(0.5, 2)), _zp(rng, dtype)
     version = 2 if dtype == "int8" and op != "RELU_N1_TO_1" else 1
-    model = single_op_model(op, [TensorSpec("x", shape, dtype, s_in, zp_in)],
-                            [TensorSpec("y", shape, dtype, s_out, zp_out)], version=version)
+    model = single_op_model(
+        op,
+        [TensorSpec("x", shape, dtype, s_in, zp_in)],
+        [TensorSpec("y", shape, dtype, s_out, zp_out)],
+        version=version,
+    )
     assert_exact(model, [random_q(rng, shape, dtype)])
 
 

@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tflite_builder import TensorSpec, assert_exact, random_q, run_reference, single_op_model
+from tflite_builder import TensorSpec, assert_exact, random_q, single_op_model
 
+from payload.model.kernels.conv import accumulator_dtype
 from payload.model.kernels.quant import mbqm, quantize_multiplier, single_rounding_mbqm
+from payload.model.reader import load_model
 
 ACTS = st.sampled_from(["NONE", "RELU", "RELU6", "RELU_N1_TO_1"])
 
@@ -40,13 +42,19 @@ def conv_model(rng, *, dtype, h, w, ci, co, k, s, d, padding, act, depthwise=Fal
         TensorSpec("w", wq.shape, dtype, w_scale, w_zp, 3 if depthwise else 0, wq),
     ]
     if bias:
-        b_scale = list(s_in * np.atleast_1d(w_scale) * np.ones(oc))
+        b_scale = list(s_in * np.atleast_1d(w_scale) * np.ones(oc)) if dtype == "int8" else s_in * w_scale
         tensors.append(TensorSpec("b", (oc,), "int32", b_scale, 0, 0, rng.integers(-20000, 20000, oc)))
     else:
         tensors.append(None)
     y = TensorSpec("y", (1, oh, ow, oc), dtype, s_out, zp_out)
-    opts = dict(padding=padding, stride_h=s[0], stride_w=s[1], dilation_h_factor=d[0], dilation_w_factor=d[1],
-                fused_activation_function=act)
+    opts = dict(
+        padding=padding,
+        stride_h=s[0],
+        stride_w=s[1],
+        dilation_h_factor=d[0],
+        dilation_w_factor=d[1],
+        fused_activation_function=act,
+    )
     if depthwise:
         opts["depth_multiplier"] = mult
         return single_op_model("DEPTHWISE_CONV_2D", tensors, [y], opts, version=3 if dtype == "int8" else 1)
@@ -65,8 +73,15 @@ def geometry(draw, max_hw=24):
 
 
 @settings(max_examples=40, deadline=None)
-@given(geo=geometry(), ci=st.integers(1, 12), co=st.integers(1, 12), act=ACTS,
-       dtype=st.sampled_from(["int8", "uint8"]), bias=st.booleans(), seed=st.integers(0, 2**32 - 1))
+@given(
+    geo=geometry(),
+    ci=st.integers(1, 12),
+    co=st.integers(1, 12),
+    act=ACTS,
+    dtype=st.sampled_from(["int8", "uint8"]),
+    bias=st.booleans(),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_conv2d_matches_reference(geo, ci, co, act, dtype, bias, seed):
     rng = np.random.default_rng(seed)
     bias = True  # LiteRT's CONV_2D Prepare requires a bias (conv.cc: has_bias)
@@ -75,8 +90,15 @@ def test_conv2d_matches_reference(geo, ci, co, act, dtype, bias, seed):
 
 
 @settings(max_examples=40, deadline=None)
-@given(geo=geometry(), ci=st.integers(1, 8), mult=st.integers(1, 3), act=ACTS,
-       dtype=st.sampled_from(["int8", "uint8"]), bias=st.booleans(), seed=st.integers(0, 2**32 - 1))
+@given(
+    geo=geometry(),
+    ci=st.integers(1, 8),
+    mult=st.integers(1, 3),
+    act=ACTS,
+    dtype=st.sampled_from(["int8", "uint8"]),
+    bias=st.booleans(),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_depthwise_matches_reference(geo, ci, mult, act, dtype, bias, seed):
     rng = np.random.default_rng(seed)
     model = conv_model(rng, dtype=dtype, ci=ci, co=0, act=act, bias=bias, depthwise=True, mult=mult, **geo)
@@ -110,9 +132,11 @@ def test_large_conv_exact_and_contains_rounding_ties():
     s_out, zp_out = 0.05, 3
     model = single_op_model(
         "CONV_2D",
-        [TensorSpec("x", (1, h, w, ci), "int8", s_in, zp_in),
-         TensorSpec("w", wq.shape, "int8", list(w_scale), 0, 0, wq),
-         TensorSpec("b", (co,), "int32", list(s_in * w_scale), 0, 0, bias)],
+        [
+            TensorSpec("x", (1, h, w, ci), "int8", s_in, zp_in),
+            TensorSpec("w", wq.shape, "int8", list(w_scale), 0, 0, wq),
+            TensorSpec("b", (co,), "int32", list(s_in * w_scale), 0, 0, bias),
+        ],
         [TensorSpec("y", (1, h, w, co), "int8", s_out, zp_out)],
         dict(padding="SAME", stride_h=1, stride_w=1, dilation_h_factor=1, dilation_w_factor=1),
         version=3,
@@ -132,8 +156,21 @@ def test_large_conv_exact_and_contains_rounding_ties():
 
 def test_large_uint8_depthwise_exact():
     rng = np.random.default_rng(8)
-    model = conv_model(rng, dtype="uint8", h=64, w=64, ci=16, co=0, k=(3, 3), s=(1, 1), d=(1, 1),
-                       padding="SAME", act="RELU", depthwise=True, mult=2)
+    model = conv_model(
+        rng,
+        dtype="uint8",
+        h=64,
+        w=64,
+        ci=16,
+        co=0,
+        k=(3, 3),
+        s=(1, 1),
+        d=(1, 1),
+        padding="SAME",
+        act="RELU",
+        depthwise=True,
+        mult=2,
+    )
     ref = assert_exact(model, [random_q(rng, (1, 64, 64, 16), "uint8")])[0]
     assert ref.size >= 100_000
 
@@ -141,13 +178,16 @@ def test_large_uint8_depthwise_exact():
 def test_float64_fallback_for_large_weight_sums():
     """A layer whose weight sums exceed the float32-exact bound takes the float64 path and stays exact."""
     rng = np.random.default_rng(9)
-    model = conv_model(rng, dtype="uint8", h=12, w=12, ci=96, co=4, k=(3, 3), s=(1, 1), d=(1, 1),
-                       padding="SAME", act="NONE")
-    from payload.model.ops import prepare
-    from payload.model.reader import load_model
-
-    graph = load_model(model)
-    prepare(graph.operators[0], graph)  # must not raise
-    assert_exact(model, [random_q(rng, (1, 12, 12, 96), "uint8")])
-    ref = run_reference(model, [np.full((1, 12, 12, 96), 255, np.uint8)])
-    assert_exact(model, [np.full((1, 12, 12, 96), 255, np.uint8)])[0].shape == ref[0].shape
+    ci = 256
+    model = conv_model(
+        rng, dtype="uint8", h=6, w=6, ci=ci, co=4, k=(3, 3), s=(1, 1), d=(1, 1), padding="SAME", act="NONE"
+    )
+    w = load_model(model).tensors[1]
+    wq = w.data.astype(np.int64) - int(w.quant.zero_point[0])
+    assert accumulator_dtype(128, np.abs(wq).reshape(4, -1).sum(axis=1)) == np.float64
+    for x in (
+        random_q(rng, (1, 6, 6, ci), "uint8"),
+        np.full((1, 6, 6, ci), 255, np.uint8),
+        np.zeros((1, 6, 6, ci), np.uint8),
+    ):
+        assert_exact(model, [x])

@@ -61,8 +61,13 @@ def test_large_add_and_mul():
 
 
 @settings(max_examples=40, deadline=None)
-@given(n=st.integers(1, 4), axis=st.integers(-4, 3), dtype=DTYPES, same=st.booleans(),
-       seed=st.integers(0, 2**32 - 1))
+@given(
+    n=st.integers(1, 4),
+    axis=st.integers(-4, 3),
+    dtype=DTYPES,
+    same=st.booleans(),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_concatenation_matches_reference(n, axis, dtype, same, seed):
     """int8 inputs share the output quantization; uint8 inputs may differ and are requantized."""
     rng = np.random.default_rng(seed)
@@ -82,8 +87,13 @@ def test_concatenation_matches_reference(n, axis, dtype, same, seed):
             ins.append(TensorSpec(f"x{i}", s, dtype, s_out, zp_out))
         else:
             ins.append(TensorSpec(f"x{i}", s, dtype, float(rng.uniform(0.01, 0.1)), _zp(rng, dtype)))
-    model = single_op_model("CONCATENATION", ins, [TensorSpec("y", tuple(out_shape), dtype, s_out, zp_out)],
-                            dict(axis=axis), version=2 if dtype == "int8" else 1)
+    model = single_op_model(
+        "CONCATENATION",
+        ins,
+        [TensorSpec("y", tuple(out_shape), dtype, s_out, zp_out)],
+        dict(axis=axis),
+        version=2 if dtype == "int8" else 1,
+    )
     assert_exact(model, [random_q(rng, s, dtype) for s in shapes])
 
 
@@ -99,8 +109,12 @@ def test_quantize_requantize_matches_reference(src, dst, same_scale, seed):
     else:
         s_out, zp_out = float(rng.uniform(0.005, 0.1)), _zp(rng, dst)
     shape = (1, 16, 16, 3)
-    model = single_op_model("QUANTIZE", [TensorSpec("x", shape, src, s_in, zp_in)],
-                            [TensorSpec("y", shape, dst, s_out, zp_out)], version=2)
+    model = single_op_model(
+        "QUANTIZE",
+        [TensorSpec("x", shape, src, s_in, zp_in)],
+        [TensorSpec("y", shape, dst, s_out, zp_out)],
+        version=2,
+    )
     assert_exact(model, [random_q(rng, shape, src)])
 
 
@@ -115,8 +129,9 @@ def test_quantize_float_matches_reference(dst, seed):
     # (values whose quotient overflows int32 are C++ UB: x86 wraps them to INT32_MIN, we saturate;
     # see docs/kernels.md, so they are kept within int32 here)
     x.ravel()[:8] = [0.0, -0.0, 1e6 * s, -1e6 * s, s / 2, -s / 2, 1.5 * s, -2.5 * s]
-    model = single_op_model("QUANTIZE", [TensorSpec("x", shape, "float32")],
-                            [TensorSpec("y", shape, dst, s, zp)], version=1)
+    model = single_op_model(
+        "QUANTIZE", [TensorSpec("x", shape, "float32")], [TensorSpec("y", shape, dst, s, zp)], version=1
+    )
     assert_exact(model, [x])
 
 
@@ -125,7 +140,11 @@ def test_quantize_float_matches_reference(dst, seed):
 def test_dequantize_matches_reference(src, seed):
     rng = np.random.default_rng(seed)
     shape = (1, 16, 16, 1)
-    model = single_op_model("DEQUANTIZE", [TensorSpec("x", shape, src, float(rng.uniform(1e-4, 1)), _zp(rng, src))],
-                            [TensorSpec("y", shape, "float32")], version=2)
+    model = single_op_model(
+        "DEQUANTIZE",
+        [TensorSpec("x", shape, src, float(rng.uniform(1e-4, 1)), _zp(rng, src))],
+        [TensorSpec("y", shape, "float32")],
+        version=2,
+    )
     lo = -128 if src == "int8" else 0
     assert_exact(model, [np.arange(lo, lo + 256).astype(src).reshape(shape)])

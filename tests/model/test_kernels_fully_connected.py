@@ -21,7 +21,11 @@ def fc_model(rng, *, dtype, batch, i, o, per_channel, act, keep_dims=False, lead
         w_scale = list(rng.uniform(0.001, 0.05, o)) if per_channel else float(rng.uniform(0.001, 0.05))
         w_zp, wq = 0, rng.integers(-127, 128, (o, i))
     else:
-        w_scale, w_zp, wq = float(rng.uniform(0.001, 0.05)), int(rng.integers(100, 156)), rng.integers(0, 256, (o, i))
+        w_scale, w_zp, wq = (
+            float(rng.uniform(0.001, 0.05)),
+            int(rng.integers(100, 156)),
+            rng.integers(0, 256, (o, i)),
+        )
         per_channel = False
     s_out = float(s_in * np.mean(w_scale) * np.sqrt(i) * rng.uniform(10, 60))
     zp_out = int(rng.integers(-20, 20)) + (0 if dtype == "int8" else 128)
@@ -32,7 +36,11 @@ def fc_model(rng, *, dtype, batch, i, o, per_channel, act, keep_dims=False, lead
     opts = dict(fused_activation_function=act, keep_num_dims=keep_dims)
     model = single_op_model(
         "FULLY_CONNECTED",
-        [TensorSpec("x", x_shape, dtype, s_in, zp_in), TensorSpec("w", wq.shape, dtype, w_scale, w_zp, 0, wq), b],
+        [
+            TensorSpec("x", x_shape, dtype, s_in, zp_in),
+            TensorSpec("w", wq.shape, dtype, w_scale, w_zp, 0, wq),
+            b,
+        ],
         [TensorSpec("y", y_shape, dtype, s_out, zp_out)],
         opts,
         version=5 if keep_dims else 4,
@@ -41,9 +49,15 @@ def fc_model(rng, *, dtype, batch, i, o, per_channel, act, keep_dims=False, lead
 
 
 @settings(max_examples=40, deadline=None)
-@given(batch=st.integers(1, 4), i=st.integers(1, 64), o=st.integers(1, 32), per_channel=st.booleans(),
-       act=st.sampled_from(["NONE", "RELU", "RELU6"]), dtype=st.sampled_from(["int8", "uint8"]),
-       seed=st.integers(0, 2**32 - 1))
+@given(
+    batch=st.integers(1, 4),
+    i=st.integers(1, 64),
+    o=st.integers(1, 32),
+    per_channel=st.booleans(),
+    act=st.sampled_from(["NONE", "RELU", "RELU6"]),
+    dtype=st.sampled_from(["int8", "uint8"]),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_fully_connected_matches_reference(batch, i, o, per_channel, act, dtype, seed):
     rng = np.random.default_rng(seed)
     model, x_shape, _ = fc_model(rng, dtype=dtype, batch=batch, i=i, o=o, per_channel=per_channel, act=act)
@@ -63,7 +77,8 @@ def test_large_fc_keep_num_dims_uses_double_requantization():
     reals = np.array([(s_in * float(ws)) / s_out for ws in w_scale])
     double = np.clip(round_half_away(acc * reals) + zp_out, -128, 127).reshape(ref.shape)
     pairs = [quantize_multiplier(r) for r in reals]
-    integer = np.clip(mbqm(acc, np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])) + zp_out,
-                      -128, 127).reshape(ref.shape)
+    integer = np.clip(
+        mbqm(acc, np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])) + zp_out, -128, 127
+    ).reshape(ref.shape)
     assert np.array_equal(double, ref)
     assert np.any(integer != ref), "integer MBQM matched everywhere: the test cannot tell the paths apart"

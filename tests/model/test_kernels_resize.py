@@ -16,7 +16,10 @@ def resize_model(op, dtype, h, w, oh, ow, c, align, half):
     zp = 3 if dtype == "int8" else 130
     return single_op_model(
         op,
-        [TensorSpec("x", (1, h, w, c), dtype, 0.05, zp), TensorSpec("size", (2,), "int32", data=np.array([oh, ow]))],
+        [
+            TensorSpec("x", (1, h, w, c), dtype, 0.05, zp),
+            TensorSpec("size", (2,), "int32", data=np.array([oh, ow])),
+        ],
         [TensorSpec("y", (1, oh, ow, c), dtype, 0.05, zp)],
         dict(align_corners=align, half_pixel_centers=half),
         version=3 if half else (2 if dtype == "int8" else 1),
@@ -24,9 +27,17 @@ def resize_model(op, dtype, h, w, oh, ow, c, align, half):
 
 
 @settings(max_examples=50, deadline=None)
-@given(op=st.sampled_from(["RESIZE_BILINEAR", "RESIZE_NEAREST_NEIGHBOR"]), dtype=st.sampled_from(["int8", "uint8"]),
-       h=st.integers(1, 12), w=st.integers(1, 12), oh=st.integers(1, 30), ow=st.integers(1, 30),
-       c=st.integers(1, 4), mode=MODES, seed=st.integers(0, 2**32 - 1))
+@given(
+    op=st.sampled_from(["RESIZE_BILINEAR", "RESIZE_NEAREST_NEIGHBOR"]),
+    dtype=st.sampled_from(["int8", "uint8"]),
+    h=st.integers(1, 12),
+    w=st.integers(1, 12),
+    oh=st.integers(1, 30),
+    ow=st.integers(1, 30),
+    c=st.integers(1, 4),
+    mode=MODES,
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_resize_matches_reference(op, dtype, h, w, oh, ow, c, mode, seed):
     rng = np.random.default_rng(seed)
     model = resize_model(op, dtype, h, w, oh, ow, c, *mode)
@@ -45,8 +56,12 @@ def test_large_int8_bilinear_and_single_rounding_differs():
     vx, x0, x1 = bilinear_coords_int(w, 2 * w, False, True)
     wy1, wx1 = (vy - y0 * 1024)[:, None, None], (vx - x0 * 1024)[None, :, None]
     q = x[0].astype(np.int64)
-    o = (q[y0][:, x0] * (1024 - wy1) * (1024 - wx1) + q[y1][:, x0] * wy1 * (1024 - wx1)
-         + q[y0][:, x1] * (1024 - wy1) * wx1 + q[y1][:, x1] * wy1 * wx1)
+    o = (
+        q[y0][:, x0] * (1024 - wy1) * (1024 - wx1)
+        + q[y1][:, x0] * wy1 * (1024 - wx1)
+        + q[y0][:, x1] * (1024 - wy1) * wx1
+        + q[y1][:, x1] * wy1 * wx1
+    )
     single = (o + (1 << 19)) >> 20
     assert np.any(single != ref[0])
 

@@ -9,8 +9,11 @@ from tflite_builder import TensorSpec, assert_exact, random_q, single_op_model
 
 
 @settings(max_examples=30, deadline=None)
-@given(dtype=st.sampled_from(["int8", "uint8"]), dims=st.lists(st.integers(1, 6), min_size=1, max_size=4),
-       seed=st.integers(0, 2**32 - 1))
+@given(
+    dtype=st.sampled_from(["int8", "uint8"]),
+    dims=st.lists(st.integers(1, 6), min_size=1, max_size=4),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_reshape_matches_reference(dtype, dims, seed):
     rng = np.random.default_rng(seed)
     shape = tuple(dims)
@@ -25,8 +28,11 @@ def test_reshape_matches_reference(dtype, dims, seed):
 
 
 @settings(max_examples=30, deadline=None)
-@given(dtype=st.sampled_from(["int8", "uint8"]), pads=st.lists(st.tuples(st.integers(0, 3), st.integers(0, 3)),
-       min_size=4, max_size=4), seed=st.integers(0, 2**32 - 1))
+@given(
+    dtype=st.sampled_from(["int8", "uint8"]),
+    pads=st.lists(st.tuples(st.integers(0, 3), st.integers(0, 3)), min_size=4, max_size=4),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_pad_fills_with_output_zero_point(dtype, pads, seed):
     rng = np.random.default_rng(seed)
     pads[0] = (0, 0)

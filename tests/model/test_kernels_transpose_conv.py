@@ -27,8 +27,15 @@ def tconv_model(rng, *, dtype, h, w, ci, co, k, s, padding, act, bias):
     zp_out = int(rng.integers(-20, 20)) + (0 if dtype == "int8" else 128)
     b = None
     if bias:
-        b = TensorSpec("b", (co,), "int32", list(s_in * np.atleast_1d(w_scale) * np.ones(co)), 0, 0,
-                       rng.integers(-20000, 20000, co))
+        b = TensorSpec(
+            "b",
+            (co,),
+            "int32",
+            list(s_in * np.atleast_1d(w_scale) * np.ones(co)) if dtype == "int8" else s_in * w_scale,
+            0,
+            0,
+            rng.integers(-20000, 20000, co),
+        )
     opts = dict(padding=padding, stride_h=s[0], stride_w=s[1])
     version = 3
     if act != "NONE":
@@ -36,9 +43,12 @@ def tconv_model(rng, *, dtype, h, w, ci, co, k, s, padding, act, bias):
         version = 4
     model = single_op_model(
         "TRANSPOSE_CONV",
-        [TensorSpec("shape", (4,), "int32", data=np.array([1, oh, ow, co])),
-         TensorSpec("w", wq.shape, dtype, w_scale, w_zp, 0, wq),
-         TensorSpec("x", (1, h, w, ci), dtype, s_in, zp_in), b],
+        [
+            TensorSpec("shape", (4,), "int32", data=np.array([1, oh, ow, co])),
+            TensorSpec("w", wq.shape, dtype, w_scale, w_zp, 0, wq),
+            TensorSpec("x", (1, h, w, ci), dtype, s_in, zp_in),
+            b,
+        ],
         [TensorSpec("y", (1, oh, ow, co), dtype, s_out, zp_out)],
         opts,
         version=version,
@@ -47,20 +57,32 @@ def tconv_model(rng, *, dtype, h, w, ci, co, k, s, padding, act, bias):
 
 
 @settings(max_examples=40, deadline=None)
-@given(h=st.integers(1, 12), w=st.integers(1, 12), ci=st.integers(1, 10), co=st.integers(1, 10),
-       k=st.tuples(st.integers(1, 5), st.integers(1, 5)), s=st.tuples(st.integers(1, 3), st.integers(1, 3)),
-       padding=st.sampled_from(["SAME", "VALID"]), act=st.sampled_from(["NONE", "RELU", "RELU6"]),
-       dtype=st.sampled_from(["int8", "uint8"]), bias=st.booleans(), seed=st.integers(0, 2**32 - 1))
+@given(
+    h=st.integers(1, 12),
+    w=st.integers(1, 12),
+    ci=st.integers(1, 10),
+    co=st.integers(1, 10),
+    k=st.tuples(st.integers(1, 5), st.integers(1, 5)),
+    s=st.tuples(st.integers(1, 3), st.integers(1, 3)),
+    padding=st.sampled_from(["SAME", "VALID"]),
+    act=st.sampled_from(["NONE", "RELU", "RELU6"]),
+    dtype=st.sampled_from(["int8", "uint8"]),
+    bias=st.booleans(),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_transpose_conv_matches_reference(h, w, ci, co, k, s, padding, act, dtype, bias, seed):
     rng = np.random.default_rng(seed)
-    model = tconv_model(rng, dtype=dtype, h=h, w=w, ci=ci, co=co, k=k, s=s, padding=padding, act=act, bias=bias)
+    model = tconv_model(
+        rng, dtype=dtype, h=h, w=w, ci=ci, co=co, k=k, s=s, padding=padding, act=act, bias=bias
+    )
     assert_exact(model, [random_q(rng, (1, h, w, ci), dtype)])
 
 
 def test_large_transpose_conv_unet_decoder():
     """The U-Net decoder shape (k=3, s=2, SAME, int8 per-channel), >= 1e5 outputs."""
     rng = np.random.default_rng(3)
-    model = tconv_model(rng, dtype="int8", h=64, w=64, ci=16, co=8, k=(3, 3), s=(2, 2), padding="SAME",
-                        act="NONE", bias=True)
+    model = tconv_model(
+        rng, dtype="int8", h=64, w=64, ci=16, co=8, k=(3, 3), s=(2, 2), padding="SAME", act="NONE", bias=True
+    )
     ref = assert_exact(model, [random_q(rng, (1, 64, 64, 16), "int8")])[0]
     assert ref.size >= 100_000

@@ -97,7 +97,7 @@ def build_model(
     inputs: list[str] | None = None,
     outputs: list[str] | None = None,
 ) -> bytes:
-    """Serialize the model. Default graph inputs: non-constant tensors no op writes; outputs: the last op's."""
+    """Serialize the model. Default inputs: non-constant tensors no op writes; outputs: the last op's."""
     index = {t.name: i for i, t in enumerate(tensors)}
     produced = {o for op in ops for o in op.outputs}
     if inputs is None:
@@ -176,7 +176,9 @@ def single_op_model(
     while inputs and inputs[-1] is None:  # trailing absent inputs are omitted, as the converter does
         inputs.pop()
     present = [t for t in inputs if t is not None]
-    op = OpSpec(opcode, [t.name if t else None for t in inputs], [t.name for t in outputs], options or {}, version)
+    op = OpSpec(
+        opcode, [t.name if t else None for t in inputs], [t.name for t in outputs], options or {}, version
+    )
     return build_model(present + outputs, [op])
 
 
@@ -219,7 +221,10 @@ def assert_exact(model: bytes, feeds: list[np.ndarray]) -> list[np.ndarray]:
         assert e.dtype == r.dtype, (e.dtype, r.dtype)
         assert e.shape == r.shape, (e.shape, r.shape)
         bad = np.flatnonzero(r.ravel() != e.ravel())
-        assert bad.size == 0, f"{bad.size} of {r.size} differ, first at {bad[:5]}: ref {r.ravel()[bad[:5]]} emu {e.ravel()[bad[:5]]}"
+        assert bad.size == 0, (
+            f"{bad.size} of {r.size} differ, first at {bad[:5]}: "
+            f"ref {r.ravel()[bad[:5]]} emu {e.ravel()[bad[:5]]}"
+        )
     return ref
 
 

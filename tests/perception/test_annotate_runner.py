@@ -35,7 +35,11 @@ def test_annotation_marks_unsafe_red_square_white_when_safe_and_the_landing_pixe
     assert out.shape == frame.shape and out is not frame and np.all(frame == 128)  # input untouched
     geo = d.geometry
     left = out[60, geo.x0 + 5]
-    assert left[2] > left[1] + 40  # red tint over the unsafe part
+    assert left[2] > 170 and left[1] < 100  # red tint over the dangerous part
+    u_e1, _ = geo.to_source(18, 32)  # mask column 18: safe itself, made unsafe by E1 next to the hazard
+    assert d.unsafe_mask[32, 18] and not d.danger_mask[32, 18]
+    edge = out[60, round(float(u_e1))]
+    assert edge[2] > 170 and edge[1] > 120  # orange: unsafe without being confidently dangerous
     u0, v0, u1, _ = d.square_box
     assert d.square_safe and np.all(out[round(v0) + 1, round((u0 + u1) / 2)] == 255)  # white square edge
     u, v = map(round, d.landing_px)

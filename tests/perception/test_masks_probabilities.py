@@ -87,3 +87,11 @@ def test_uncertain_band_is_unsafe():
     ps, pd = np.array([0.55]), np.array([0.45])
     # θs = 0.6, θd = 0.6: 0.55 is neither confidently safe nor confidently dangerous
     assert unsafe_mask(ps, pd, 0.6, 0.6)[0] and not danger_mask(pd, 0.6)[0]
+
+
+def test_nan_probabilities_are_unsafe():
+    """A broken output (NaN) must never read as safe."""
+    nan = np.full((3, 3), np.nan, np.float32)
+    ok = np.full((3, 3), 0.9, np.float32)
+    assert unsafe_mask(nan, 1 - ok, 0.5, 0.5).all()
+    assert unsafe_mask(ok, nan, 0.5, 0.5).all()

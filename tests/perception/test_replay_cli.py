@@ -45,11 +45,12 @@ def test_safe_video_is_safe_and_report_has_the_schema(tmp_path, make_video, fake
     report = tmp_path / "r.json"
     rc, out, err = run(["replay", str(video), "--report", str(report)], capsys)
     assert rc == 0, err
-    assert "safety prediction 1.00 -> SAFE" in out
+    assert "safety prediction 1.00 -> SAFE" in out and "a landing pixel in 12 of 12 frames" in out
     data = json.loads(report.read_text())
     s = data["summary"]
     assert s["frames"] == 12 and s["frames_dropped"] == 0 and s["verdict"] == "safe"
     assert s["safety_prediction"] == 1.0 and s["mode"] == "deterministic"
+    assert s["landing_frames"] == 12 and s["last_landing_px"] == data["frames"][-1]["landing_px"]
     for stage in ("decode", "preprocess", "infer", "postprocess", "e1", "e2", "verdict", "landing"):
         assert set(s["latency_ms"][stage]) == {"p50", "p95", "p99", "mean"}
     frames = data["frames"]
@@ -249,3 +250,14 @@ def test_config_file_and_flag_precedence(tmp_path, make_video, fake_model, capsy
         ["replay", str(make_video("w.avi", n=2)), "--config", str(tmp_path / "none.toml")], capsys
     )
     one_line_error(rc, err, "none.toml")
+
+
+def test_deterministic_mode_is_repeatable(tmp_path, make_video, fake_model, capsys):
+    video = make_video("v.avi", "unsafe", n=8)
+    runs = []
+    for name in ("a.json", "b.json"):
+        rc, _, _ = run(["replay", str(video), "--report", str(tmp_path / name)], capsys)
+        assert rc == 0
+        frames = json.loads((tmp_path / name).read_text())["frames"]
+        runs.append([{k: v for k, v in f.items() if k != "timings_ms"} for f in frames])
+    assert runs[0] == runs[1]

@@ -164,3 +164,33 @@ def test_plot_without_matplotlib_is_a_clear_error(tmp_path, make_video, fake_mod
     rc = cli.main(["validate", str(m), "--plot", str(tmp_path / "p.png")])
     _, err = capsys.readouterr()
     assert rc == 2 and "matplotlib" in err and not fake_model  # fails before any inference
+
+
+def test_sweep_equals_independent_evaluators():
+    """The shared-mask sweep gives exactly what one SiteEvaluator per setting gives."""
+    import dataclasses
+
+    import numpy as np
+
+    from payload.perception.pipeline import PostSettings, SiteEvaluator
+    from payload.perception.validation import SweepEvaluator
+
+    rng = np.random.default_rng(7)
+    base = PostSettings(0.5, 0.5, e1_kernel=5, e2_history=3, square=0.5)
+    sweep = SweepEvaluator(base)
+    singles = {
+        (c, t): SiteEvaluator(
+            dataclasses.replace(base, theta_safe=t, theta_danger=round(1 - t, 10), e1=e1, e2=e2)
+        )
+        for c, (e1, e2) in COMBOS.items()
+        for t in SWEEP
+    }
+    for _ in range(6):
+        p_safe = rng.random((24, 24)).astype(np.float32)
+        p_safe[8:16, 8:16] *= rng.random() * 0.8
+        sweep.update(p_safe, 1 - p_safe, 1.0)
+        for ev in singles.values():
+            ev.judge(ev.unsafe(p_safe, 1 - p_safe), 0.5)
+    preds = sweep.predictions()
+    assert preds == {k: ev.vote.prediction for k, ev in singles.items()}
+    assert len(set(preds.values())) > 3  # the settings really differ on this sequence

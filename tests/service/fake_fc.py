@@ -33,7 +33,7 @@ class Received:
 @dataclass
 class SimAutopilot:
     port: int
-    gimbal: bool = False  # stream GIMBAL_DEVICE_ATTITUDE_STATUS (straight down) too
+    gimbal_pitch_deg: float | None = None  # stream GIMBAL_DEVICE_ATTITUDE_STATUS at this pitch too
     height_m: float = 12.0
     attitude: tuple[float, float, float] = (0.0, 0.0, 0.0)
     received: list[Received] = field(default_factory=list)
@@ -92,6 +92,16 @@ class SimAutopilot:
             time.sleep(0.02)
         return [r for r in self.of_type(kind, since) if cond is None or cond(r.msg)]
 
+    def _send_as(self, msg: Any, compid: int) -> None:
+        with self._lock:
+            if not self._down.is_set():
+                saved = self.conn.mav.srcComponent
+                self.conn.mav.srcComponent = compid
+                try:
+                    self.conn.mav.send(msg)
+                finally:
+                    self.conn.mav.srcComponent = saved
+
     def _send(self, msg: Any) -> None:
         with self._lock:
             if not self._down.is_set():
@@ -131,10 +141,12 @@ class SimAutopilot:
                                                                    int(self.height_m * 100), 0, 0, 25, 0))
                     self._send(mav.MAVLink_global_position_int_message(self.boot_ms(), 0, 0, 0,
                                                                        int(self.height_m * 1000), 0, 0, 0, 0))
-                    if self.gimbal:
-                        c = math.cos(math.pi / 4)
-                        self._send(mav.MAVLink_gimbal_device_attitude_status_message(
-                            0, 0, self.boot_ms(), 64, (c, 0.0, -c, 0.0), 0, 0, 0, 0))
+                    if self.gimbal_pitch_deg is not None:  # horizon-stabilised, yaw in the vehicle frame
+                        half = math.radians(self.gimbal_pitch_deg) / 2
+                        q = (math.cos(half), 0.0, math.sin(half), 0.0)
+                        msg = mav.MAVLink_gimbal_device_attitude_status_message(
+                            0, 0, self.boot_ms(), 64, q, 0, 0, 0, 0)
+                        self._send_as(msg, 154)  # from the gimbal's own component id
                     next_slow = now + 0.1
                 if now >= next_ts:
                     self._send(mav.MAVLink_timesync_message(0, self._clock_ns()))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -119,3 +120,24 @@ def test_real_backend_spec_missing_model_reports_why():
 def test_needs_a_recipe(recipes):
     with pytest.raises(ValueError):
         InferenceSupervisor(recipes)
+
+
+FIXTURE = Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "models" / "unet_3stage.tflite"
+
+
+@pytest.mark.skipif(not FIXTURE.exists(), reason="fixture model not built (python -m tools.model fixtures)")
+def test_worker_result_equals_the_in_process_backend_exactly():
+    from payload.model.backends import open_backend
+
+    direct = open_backend(FIXTURE, "numpy")
+    x = np.random.default_rng(3).integers(0, 256, direct.input.shape).astype(direct.input.dtype)
+    want = direct.infer(x)
+    sup, _ = _sup([BackendSpec(str(FIXTURE), "numpy")], watchdog_s=30)
+    try:
+        got = sup.infer(x)
+    finally:
+        sup.close()
+    assert got is not None
+    np.testing.assert_array_equal(got.probabilities, want.probabilities)
+    name = direct.outputs[0].name
+    np.testing.assert_array_equal(got.outputs[name], want.outputs[name])  # shipped raw, dequantized here

@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 import pytest
-from conftest import make_config, running
 from svc_fakes import SAFE_BOX, FakeRecipe, SwitchableSource, write_video
+from svc_harness import make_config, running
 
 from payload import geometry as g
 from payload.mavlink.messages import TELEMETRY_MESSAGES
@@ -65,8 +65,11 @@ def test_landing_target_stream_from_a_video(fc, tmp_path):
     assert len(synced) >= 10
     for r in synced:
         assert -SYNC_ERR_US <= r.fc_us - r.msg.time_usec < 250_000 + 20_000
-    steps = np.diff([r.msg.time_usec for r in synced]) / 50_000.0  # 20 fps
-    assert np.all(steps > 0.5) and np.all(np.abs(steps - np.round(steps)) < 0.4)
+    steps = np.diff([r.msg.time_usec for r in synced]) / 50_000.0  # in frame periods of the 20 fps file
+    assert np.all(steps > 0)  # strictly increasing: one message per captured frame
+    # mostly whole periods (a frame dropped before inference is a step of 2); the capture thread's
+    # sleep jitters on a loaded machine, so single steps may be off by a good fraction
+    assert np.median(np.abs(steps - np.round(steps))) < 0.1 and np.median(steps) < 1.6
     # identity, telemetry requests and TIMESYNC answers
     hb = fc.of_type("HEARTBEAT")
     assert hb and all((h.msg.type, h.msg.autopilot, h.msg.get_srcComponent()) == (18, 8, 191) for h in hb)
@@ -173,3 +176,90 @@ def test_stuck_backend_is_restarted_by_the_watchdog(fc, tmp_path):
         t_hang = time.monotonic()
         assert len(fc.wait_for("LANDING_TARGET", count=5, since=t_hang + 0.6, timeout=8)) >= 5
         assert svc.supervisor.restarts == 1
+
+
+def test_targets_older_than_the_limit_are_never_sent(fc):
+    """With a 1 ms limit every target is stale by the time it reaches the link: nothing may go out."""
+    cam = SwitchableSource(fps=20)
+    with running(make_config(fc.port, mavlink__max_target_age_ms=1), source=cam) as svc:
+        deadline = time.monotonic() + 8
+        while svc.stale_dropped < 10 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert svc.stale_dropped >= 10 and svc.health.processed >= 10
+        assert fc.of_type("HEARTBEAT")  # the link itself is fine
+    assert fc.of_type("LANDING_TARGET") == []
+
+
+def test_stabilised_gimbal_on_a_tilted_vehicle_body_frd(tmp_path):
+    """GIMBAL_DEVICE_ATTITUDE_STATUS (pitch -80, horizon-stabilised) plus a tilted, yawed vehicle: the body
+    ray must be the earth ray of the gimbal rotated into the body at the vehicle's attitude."""
+    from fake_fc import SimAutopilot
+    from svc_fakes import free_udp_port
+
+    att = (0.12, -0.08, 0.7)
+    with SimAutopilot(free_udp_port(), gimbal_pitch_deg=-80.0, attitude=att) as fc:
+        cam = SwitchableSource(fps=20)
+        with running(make_config(fc.port), source=cam):
+            got = fc.wait_for("LANDING_TARGET", count=20, timeout=10)
+            time.sleep(0.5)
+        lts = fc.of_type("LANDING_TARGET", since=got[10].t)
+    intr = g.make_intrinsics(320, 240, hfov_deg=60.0)
+    r_m = g.mount_ray_for_pixel(intr, U, V)
+    r_ned = g.rotation_rpy(0.0, math.radians(-80.0), att[2]) @ r_m  # gimbal yaw follows the vehicle
+    ax, ay = g.angles_from_ray(g.ned_to_body(r_ned, *att))
+    fixed = expected_angles()
+    assert abs(ax - fixed[0]) + abs(ay - fixed[1]) > math.radians(5)  # the gimbal really changed it
+    for r in lts:
+        assert abs(r.msg.angle_x - ax) < TOL and abs(r.msg.angle_y - ay) < TOL
+        assert r.msg.distance == pytest.approx(12.0 * np.linalg.norm(r_ned) / r_ned[2], rel=0.03)
+
+
+def test_px4_tangents_mode(fc):
+    cam = SwitchableSource(fps=20)
+    with running(make_config(fc.port, mavlink__px4_mode="tangents"), source=cam):
+        got = fc.wait_for("LANDING_TARGET", count=10, timeout=10)
+    ax, ay = expected_angles()
+    for r in got:
+        m = r.msg
+        assert m.position_valid == 0 and m.frame == 12
+        assert abs(math.atan(m.angle_x) - ax) < TOL and abs(math.atan(m.angle_y) - ay) < TOL
+
+
+def test_a_failing_frame_is_skipped_not_fatal(fc):
+    """A decision that raises on some frames costs those frames only; the service keeps sending."""
+    from payload.perception.pipeline import Perception
+
+    class Flaky(Perception):
+        calls = 0
+
+        def decide(self, *a, **kw):
+            Flaky.calls += 1
+            if Flaky.calls % 3 == 0:
+                raise RuntimeError("bad frame")
+            return super().decide(*a, **kw)
+
+    cam = SwitchableSource(fps=20)
+    with running(make_config(fc.port), source=cam, perception_factory=Flaky) as svc:
+        got = fc.wait_for("LANDING_TARGET", count=15, timeout=10)
+        assert len(got) >= 15 and Flaky.calls >= 20
+        assert svc._errors.get("decision:RuntimeError", 0) >= 5
+
+
+def test_camera_loss_keeps_the_link_alive_and_recovers(fc):
+    cam = SwitchableSource(fps=20)
+    with running(make_config(fc.port), source=cam) as svc:
+        fc.wait_for("LANDING_TARGET", count=5, timeout=10)
+        cam.alive = False  # unplugged: reads fail, the capture thread reopens with back-off
+        t_lost = time.monotonic()
+        lost = fc.wait_for("STATUSTEXT", since=t_lost, cond=lambda m: "camera lost" in m.text, timeout=4)
+        assert lost and lost[0].msg.severity == 4
+        time.sleep(1.5)
+        hb = fc.of_type("HEARTBEAT", since=t_lost + 0.5)
+        assert len(hb) >= 1 and hb[-1].msg.system_status == 5  # CRITICAL while degraded, still beating
+        assert not fc.of_type("LANDING_TARGET", since=t_lost + 0.3)
+        assert svc.health.camera == "lost"
+        cam.alive = True
+        t_back = time.monotonic()
+        assert len(fc.wait_for("LANDING_TARGET", count=5, since=t_back, timeout=8)) >= 5
+        ok = fc.wait_for("STATUSTEXT", since=t_back, cond=lambda m: "camera ok" in m.text, timeout=4)
+        assert ok and ok[0].msg.severity == 6

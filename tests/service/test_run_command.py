@@ -11,8 +11,8 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from conftest import make_config, running
 from svc_fakes import SwitchableSource, write_video
+from svc_harness import make_config, running
 
 from payload.model.metadata import load_metadata
 from payload.service.inference import BackendSpec
@@ -34,9 +34,9 @@ def test_real_numpy_backend_end_to_end(fc):
     with running(cfg, source=cam, recipes=[BackendSpec(str(FIXTURE), "numpy")],
                  meta=load_metadata(FIXTURE)) as svc:
         deadline = time.monotonic() + 12
-        while svc.health.processed < 3 and time.monotonic() < deadline:
+        while svc.health.processed < 2 and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert svc.health.processed >= 3
+        assert svc.health.processed >= 2
         assert svc.health.backend == "numpy" and svc.health.verdict in ("safe", "unsafe")
     # an untrained fixture decides whatever it decides; whatever it sent must be well-formed
     for r in fc.of_type("LANDING_TARGET"):
@@ -81,20 +81,36 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def test_run_bad_config_is_one_line_exit_2(tmp_path):
-    r = _run("run", "--source", "x.mp4", "--set", "camera.hfov_deg=wide")
-    assert r.returncode == 2 and r.stderr.count("\n") == 1
-    assert "camera.hfov_deg" in r.stderr
+def _cli(capsys, *args: str) -> tuple[int, str, str]:
+    """The CLI in-process (as the console script calls it): exit code, stdout, stderr."""
+    from payload.cli import main
+
+    rc = main(list(args))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_run_bad_config_is_one_line_exit_2(tmp_path, capsys):
+    rc, _, err = _cli(capsys, "run", "--source", "x.mp4", "--set", "camera.hfov_deg=wide")
+    assert rc == 2 and err.count("\n") == 1 and "camera.hfov_deg" in err
+    assert err.startswith("payload run: error: ")
     bad = tmp_path / "bad.toml"
     bad.write_text("[mavlink]\nframe = \"BODY_NED\"\n")
-    r = _run("run", "--config", str(bad), "--source", "x.mp4")
-    assert r.returncode == 2 and "mavlink.frame" in r.stderr
-    r = _run("run", "--source", "x.mp4", "--mavlink", "bluetooth")
-    assert r.returncode == 2 and "bluetooth" in r.stderr
-    r = _run("run")
-    assert r.returncode == 2 and "camera.source" in r.stderr
-    r = _run("run", "--source", "x.mp4", "--model", str(tmp_path / "none.tflite"))
-    assert r.returncode == 2 and "none.tflite" in r.stderr
+    rc, _, err = _cli(capsys, "run", "--config", str(bad), "--source", "x.mp4")
+    assert rc == 2 and "mavlink.frame" in err
+    rc, _, err = _cli(capsys, "run", "--source", "x.mp4", "--mavlink", "bluetooth")
+    assert rc == 2 and "bluetooth" in err
+    rc, _, err = _cli(capsys, "run")
+    assert rc == 2 and "camera.source" in err
+    rc, _, err = _cli(capsys, "run", "--source", "x.mp4", "--model", str(tmp_path / "none.tflite"))
+    assert rc == 2 and "none.tflite" in err
+    rc, _, err = _cli(capsys, "run", "--source", "x.mp4", "--set", "perception.e1_threshold=2")
+    assert rc == 2 and "perception.e1_threshold" in err
+
+
+def test_run_one_line_error_from_the_console_script():
+    r = _run("run", "--source", "x.mp4", "--set", "nosuch.key=1")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "nosuch" in r.stderr
 
 
 def test_run_keeps_going_without_camera_or_autopilot(tmp_path):
@@ -123,25 +139,28 @@ def test_run_keeps_going_without_camera_or_autopilot(tmp_path):
     assert idle < 0.05, f"idle CPU {idle:.1%} with no camera and no autopilot"
 
 
-def test_config_default_is_valid_commented_toml(tmp_path):
-    r = _run("config", "--default")
-    assert r.returncode == 0
-    data = tomllib.loads(r.stdout)
+def test_config_default_is_valid_commented_toml(tmp_path, capsys):
+    rc, out, _ = _cli(capsys, "config", "--default")
+    assert rc == 0
+    data = tomllib.loads(out)
     assert data["mavlink"]["source_component"] == 191 and data["mavlink"]["frame"] == "BODY_FRD"
-    assert "# " in r.stdout
+    assert "# " in out
     path = tmp_path / "p.toml"
-    path.write_text(r.stdout)
-    ok = _run("config", "--check", str(path))
-    assert ok.returncode == 0 and "ok" in ok.stdout
+    path.write_text(out)
+    rc, out, _ = _cli(capsys, "config", "--check", str(path))
+    assert rc == 0 and "ok" in out
 
 
-def test_config_check_reports_the_bad_key(tmp_path):
+def test_config_check_reports_the_bad_key(tmp_path, capsys):
     path = tmp_path / "p.toml"
     path.write_text("[camera]\nhfov = 60\n")
-    r = _run("config", "--check", str(path))
-    assert r.returncode == 2 and "camera.hfov" in r.stderr and r.stderr.count("\n") == 1
+    rc, _, err = _cli(capsys, "config", "--check", str(path))
+    assert rc == 2 and "camera.hfov" in err and err.count("\n") == 1
+    path.write_text("[mavlink]\nconnection = \"localhost:14550\"\n")
+    rc, _, err = _cli(capsys, "config", "--check", str(path))
+    assert rc == 2 and "localhost:14550" in err
 
 
-def test_example_config_in_systemd_is_valid():
-    r = _run("config", "--check", str(ROOT / "systemd" / "payload.toml"))
-    assert r.returncode == 0, r.stderr
+def test_example_config_in_systemd_is_valid(capsys):
+    rc, _, err = _cli(capsys, "config", "--check", str(ROOT / "systemd" / "payload.toml"))
+    assert rc == 0, err

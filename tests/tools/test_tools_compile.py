@@ -39,7 +39,10 @@ def test_runs_the_compiler_and_finds_the_twin(tmp_path, monkeypatch, capsys):
     model = tmp_path / "landing_unet.tflite"
     model.write_bytes(b"TFL3")
     # A stand-in that behaves like the real one: -s -o DIR MODEL -> DIR/<stem>_edgetpu.tflite
-    _fake_compiler(tmp_path, 'echo "Edge TPU Compiler version 16"; cp "$4" "$3/$(basename "$4" .tflite)_edgetpu.tflite"\n')
+    _fake_compiler(
+        tmp_path,
+        'echo "Edge TPU Compiler version 16"; cp "$4" "$3/$(basename "$4" .tflite)_edgetpu.tflite"\n',
+    )
     monkeypatch.setenv("PATH", str(tmp_path) + os.pathsep + os.environ["PATH"])
     assert edgetpu_compile.main(_args(model)) == 0
     assert (tmp_path / "landing_unet_edgetpu.tflite").read_bytes() == b"TFL3"

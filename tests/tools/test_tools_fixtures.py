@@ -28,7 +28,9 @@ REQUIRED_EXTRA = ("architecture", "tools", "command")
 
 
 def _interp(path: Path):
-    it = litert.Interpreter(model_path=str(path), experimental_op_resolver_type=litert.OpResolverType.BUILTIN_REF)
+    it = litert.Interpreter(
+        model_path=str(path), experimental_op_resolver_type=litert.OpResolverType.BUILTIN_REF
+    )
     it.allocate_tensors()
     return it
 

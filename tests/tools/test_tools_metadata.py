@@ -70,10 +70,13 @@ def test_paper_preset_matches_the_authors_code():
 def test_macs_by_hand_for_one_stage():
     spec = UNetSpec(name="t", height=16, width=16, filters=(4,), bridge=2)
     expected = (
-        conv_macs(16, 16, 3, 1, 4) + conv_macs(16, 16, 3, 4, 4)  # encoder at 16x16
-        + conv_macs(8, 8, 3, 4, 2) + conv_macs(8, 8, 3, 2, 2)  # bridge at 8x8
+        conv_macs(16, 16, 3, 1, 4)
+        + conv_macs(16, 16, 3, 4, 4)  # encoder at 16x16
+        + conv_macs(8, 8, 3, 4, 2)
+        + conv_macs(8, 8, 3, 2, 2)  # bridge at 8x8
         + 8 * 8 * 9 * 2 * 4  # transpose conv over its 8x8 input
-        + conv_macs(16, 16, 3, 8, 4) + conv_macs(16, 16, 3, 4, 4)  # decoder after concat
+        + conv_macs(16, 16, 3, 8, 4)
+        + conv_macs(16, 16, 3, 4, 4)  # decoder after concat
         + conv_macs(16, 16, 1, 4, 2)  # head
     )
     assert count_macs(spec) == expected

@@ -74,3 +74,21 @@ def test_structured_images_are_reproducible_and_not_noise():
     # Neighbouring pixels correlate strongly in structured images (white noise: ~0).
     corr = np.corrcoef(img[:, :-1].ravel(), img[:, 1:].ravel())[0, 1]
     assert corr > 0.5
+
+
+def test_several_directories_concatenate(tmp_path):
+    a = write_toy_dataset(tmp_path / "a", {"train": 2, "test": 1}, 32, seed=1)
+    b = write_toy_dataset(tmp_path / "b", {"train": 1, "test": 2}, 32, seed=2)
+    both = ds.load_samples([a, b])
+    assert ds.summary(both) == {"train": 3, "test": 3, "representative": 0}
+    assert {s.image.parent.parent for s in both} == {a, b}
+
+
+@pytest.mark.parametrize(("n", "count"), [(10, 3), (7, 7), (5, 0), (4, 9), (100, 10)])
+def test_spread_draws_evenly_from_the_whole_list(n, count):
+    items = list(range(n))
+    chosen = ds.spread(items, count)
+    assert len(chosen) == (n if count <= 0 or count >= n else count)
+    assert chosen == sorted(set(chosen)) and chosen[0] == 0
+    if 0 < count < n:
+        assert chosen[-1] >= n - n // count - 1  # reaches the end of the list, not just its head

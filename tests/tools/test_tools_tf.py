@@ -44,13 +44,25 @@ def test_tiny_conversion_is_full_integer_and_bit_exact(tmp_path):
 
     spec = preset("3stage", height=32, width=48, alpha=0.2)
     images = structured_images(6, 32, 48, seed=2)
-    buf = quantize_keras(build_unet(spec, seed=3), representative_from_images(images, INPUT_SCALE, INPUT_OFFSET))
+    buf = quantize_keras(
+        build_unet(spec, seed=3), representative_from_images(images, INPUT_SCALE, INPUT_OFFSET)
+    )
     path = tmp_path / "tiny.tflite"
     path.write_bytes(buf)
-    it = litert.Interpreter(model_path=str(path), experimental_op_resolver_type=litert.OpResolverType.BUILTIN_REF)
+    it = litert.Interpreter(
+        model_path=str(path), experimental_op_resolver_type=litert.OpResolverType.BUILTIN_REF
+    )
     it.allocate_tensors()
     ops = {d["op_name"] for d in it._get_ops_details()}
-    assert ops == {"QUANTIZE", "CONV_2D", "PRELU", "MAX_POOL_2D", "TRANSPOSE_CONV", "CONCATENATION", "SOFTMAX"}
+    assert ops == {
+        "QUANTIZE",
+        "CONV_2D",
+        "PRELU",
+        "MAX_POOL_2D",
+        "TRANSPOSE_CONV",
+        "CONCATENATION",
+        "SOFTMAX",
+    }
     (inp,), (out,) = it.get_input_details(), it.get_output_details()
     assert inp["dtype"] == np.uint8 and out["dtype"] == np.uint8
     assert list(inp["shape"]) == [1, 32, 48, 1]
@@ -85,8 +97,27 @@ def _train_args(data, out, epochs):
 
     p = argparse.ArgumentParser()
     train.add_arguments(p)
-    args = p.parse_args([str(data), "--out", str(out), "--preset", "3stage", "--crop", "32", "--batch", "2",
-                         "--epochs", str(epochs), "--runs", "2", "--lr", "1e-3", "--alpha", "0.1"])
+    args = p.parse_args(
+        [
+            str(data),
+            "--out",
+            str(out),
+            "--preset",
+            "3stage",
+            "--crop",
+            "32",
+            "--batch",
+            "2",
+            "--epochs",
+            str(epochs),
+            "--runs",
+            "2",
+            "--lr",
+            "1e-3",
+            "--alpha",
+            "0.1",
+        ]
+    )
     args.argv = []
     return args
 
@@ -112,7 +143,9 @@ def test_train_resume_convert_pipeline(tmp_path):
     p = argparse.ArgumentParser()
     convert.add_arguments(p)
     tflite = tmp_path / "m.tflite"
-    cargs = p.parse_args([str(out / "best.keras"), "--data", str(data), "--out", str(tflite), "--size", "64", "64"])
+    cargs = p.parse_args(
+        [str(out / "best.keras"), "--data", str(data), "--out", str(tflite), "--size", "64", "64"]
+    )
     cargs.argv = []
     assert convert.main(cargs) == 0
     meta = load_metadata(tflite)

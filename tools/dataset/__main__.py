@@ -43,6 +43,8 @@ def _add_scene_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--chunk", type=float, default=80.0, help="slice large surveys into squares of this side, m")
     g.add_argument("--max-edge", type=float, default=None,
                    help="drop Delaunay triangles with a longer edge, m (default: 5x the median edge)")  # fmt: skip
+    g.add_argument("--mesh-cell", type=float, default=0.1,
+                   help="point clouds: keep the median-height point per cell of this side before meshing, m")  # fmt: skip
     g.add_argument("--units-per-metre", type=float, default=None,
                    help="coordinate units per metre (default: from the LAS GeoKeys, else 1)")  # fmt: skip
     g = p.add_argument_group("procedural terrain (used when no survey is given)")
@@ -67,7 +69,7 @@ def _options(args: argparse.Namespace) -> tuple[LabelOptions, FeatureOptions, Su
     survey = SurveyOptions(
         unsafe_classes=tuple(args.unsafe_class) if args.unsafe_class is not None else (9,),
         polygons=args.polygons, chunk_m=args.chunk, max_edge_m=args.max_edge,
-        units_per_metre=args.units_per_metre,
+        units_per_metre=args.units_per_metre, mesh_cell_m=args.mesh_cell,
     )  # fmt: skip
     terrain = TerrainOptions(size_m=args.terrain_size, spacing_m=args.terrain_spacing)
     return labels, features, survey, terrain
@@ -113,7 +115,7 @@ def cmd_build(args: argparse.Namespace) -> int:
         safe_level=args.safe_level, camera=cam, photometric=AugmentOptions(),
     )  # fmt: skip
     command = shlex.join([PROG, *sys.argv[1:]])
-    rows = build(args.out, scene_plan(args, args.count, args.images_per_scene), opts, command)
+    rows = build(args.out, scene_plan(args, args.count, args.images_per_scene), opts, command, args.workers)
     safe = sum(r["safe_fraction"] for r in rows) / len(rows)
     print(f"wrote {len(rows)} image/mask pairs to {args.out} (mean safe fraction {safe:.2f})")
     return 0
@@ -208,6 +210,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-height", type=float, default=45.0, help="camera height above the aimed point, m")
     p.add_argument("--max-deflection", type=float, default=45.0, help="largest angle from nadir, degrees")
     p.add_argument("--no-augment", action="store_true", help="no brightness/contrast/blur/noise augmentation")
+    p.add_argument("--workers", type=int, default=2, help="render processes (the scene is shared by fork)")
     _add_camera_args(p, 512, 512)
     _add_scene_args(p)
     p.set_defaults(func=cmd_build)

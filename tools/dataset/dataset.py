@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import csv
 import json
-from collections.abc import Callable, Iterator
+import multiprocessing as mp
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -93,13 +94,27 @@ def render_pair(
     return to_uint8(gray), mask, record
 
 
+_JOB: tuple[Renderer, LabelledScene, BuildOptions, Path] | None = None  # the scene being rendered
+
+
+def _render_one(index: int) -> dict:
+    """Render and write pair `index` of the current job; returns its index record."""
+    assert _JOB is not None
+    renderer, scene, opts, out = _JOB
+    image, mask, record = render_pair(renderer, scene, np.random.default_rng([opts.seed, index, 2]), opts)
+    name = f"{index:06d}.png"
+    cv2.imwrite(str(out / "images" / name), image)
+    cv2.imwrite(str(out / "masks" / name), mask)
+    return record
+
+
 def build(
-    out: Path, scenes: Iterator[tuple[LabelledScene, int]] | Callable, opts: BuildOptions, command: str = ""
+    out: Path, scenes: Iterable[tuple[LabelledScene, int]], opts: BuildOptions, command: str = "", workers: int = 1
 ) -> list[dict]:
     """Render `opts.count` pairs over `scenes` ((scene, number of images) pairs) into `out`.
 
     Each image has its own generator seeded by (seed, index), so the data set does not depend on
-    timing or batching: the same seed gives identical files.
+    timing, batching or the number of worker processes: the same seed gives identical files.
     """
     out = Path(out)
     (out / "images").mkdir(parents=True, exist_ok=True)
@@ -109,21 +124,25 @@ def build(
     sheet: list[tuple[np.ndarray, np.ndarray]] = []
     index = 0
     for scene, n in scenes:
-        renderer = Renderer(scene.mesh, texture_seed=opts.seed)
-        for _ in progress(range(n), f"render {scene.source}", total=n):
-            rng = np.random.default_rng([opts.seed, index, 2])
-            image, mask, record = render_pair(renderer, scene, rng, opts)
-            name = f"{index:06d}.png"
-            cv2.imwrite(str(out / "images" / name), image)
-            cv2.imwrite(str(out / "masks" / name), mask)
-            row = {"id": index, "split": splits[index], "image": f"images/{name}", "mask": f"masks/{name}"}
+        global _JOB
+        _JOB = (Renderer(scene.mesh, texture_seed=opts.seed), scene, opts, out)
+        ids = range(index, index + n)
+        if workers > 1 and n > 1:
+            # Forked workers share the built scene copy-on-write; results are per-index seeded.
+            with mp.get_context("fork").Pool(workers) as pool:
+                results = list(progress(pool.imap(_render_one, ids, chunksize=2), f"render {scene.source}", n))
+        else:
+            results = [_render_one(i) for i in progress(ids, f"render {scene.source}", n)]
+        _JOB = None
+        for i, record in zip(ids, results, strict=True):
+            name = f"{i:06d}.png"
+            row = {"id": i, "split": splits[i], "image": f"images/{name}", "mask": f"masks/{name}"}
             row.update(record)
             row["seed"] = opts.seed
             rows.append(row)
             if len(sheet) < opts.contact_columns:
-                sheet.append((image, mask))
-            index += 1
-        del renderer
+                sheet.append((cv2.imread(str(out / row["image"]), 0), cv2.imread(str(out / row["mask"]), 0)))
+        index += n
     _write_index(out, rows)
     _write_meta(out, rows, opts, command)
     if sheet:

@@ -26,7 +26,7 @@ class FeatureOptions:
     variation_radius: float = 2.0  # metres; surface variation over this ball
     points_per_radius: float = 4.0  # neighbour cloud spacing = radius / this (about 50 points per disc)
     max_neighbours: int = 64  # k cap per ball (nearest first)
-    chunk: int = 20000  # query points per batch (bounds memory)
+    chunk: int = 10000  # query points per batch (bounds memory: about 60 MiB of working arrays)
 
 
 @dataclass
@@ -50,24 +50,23 @@ def voxel_thin(points: np.ndarray, voxel: float) -> np.ndarray:
 def sample_surface(
     vertices: np.ndarray, faces: np.ndarray, spacing: float, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Uniform points on a triangle mesh at about `spacing` apart: (points, face index of each).
+    """Area-uniform random points on a triangle mesh, one per spacing^2 on average: (points, face).
 
-    Area-weighted random sampling at 3 points per spacing^2, then voxel thinning, which removes both
-    the fuzz of photogrammetry and the overlap of LiDAR strips (the paper's reason for resampling).
+    This is CloudCompare's "sample points on mesh", the paper's resampling: density no longer depends
+    on scan overlap or photogrammetric fuzz. (Voxel thinning would bias roughness upwards: it keeps
+    extra points wherever noise straddles a voxel boundary in z.)
     """
     tri = vertices[faces]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    total = float(area.sum())
-    count = max(1, int(3.0 * total / (spacing * spacing)))
     cdf = np.cumsum(area)
+    count = max(1, int(cdf[-1] / (spacing * spacing)))
     face = np.minimum(np.searchsorted(cdf, rng.random(count) * cdf[-1], side="right"), len(faces) - 1)
     r1, r2 = rng.random(count), rng.random(count)
     flip = r1 + r2 > 1.0
     r1[flip], r2[flip] = 1.0 - r1[flip], 1.0 - r2[flip]
     t = tri[face]
     pts = t[:, 0] + r1[:, None] * (t[:, 1] - t[:, 0]) + r2[:, None] * (t[:, 2] - t[:, 0])
-    keep = voxel_thin(pts, spacing)
-    return pts[keep], face[keep]
+    return pts, face
 
 
 def local_pca(
@@ -105,22 +104,35 @@ def local_pca(
     return evals, evecs, counts
 
 
-def compute_features(query: np.ndarray, surface: np.ndarray, opts: FeatureOptions | None = None) -> Features:
-    """Verticality (radius opts.verticality_radius) and surface variation (opts.variation_radius).
+def compute_features(
+    query: np.ndarray, vert_cloud: np.ndarray, var_cloud: np.ndarray, opts: FeatureOptions | None = None
+) -> Features:
+    """Verticality over `vert_cloud` (radius opts.verticality_radius) and surface variation over
+    `var_cloud` (opts.variation_radius), both uniform samples of the surface (about
+    `points_per_radius` points per radius: see neighbour_spacing).
 
-    `surface` is a dense uniform sample of the surface; each radius uses its own voxel-thinned copy.
     Balls with too few neighbours get verticality 1 and surface variation 1/3 (the maxima): unknown
     geometry is unsafe.
     """
     opts = opts or FeatureOptions()
-    cloud_v = surface[voxel_thin(surface, opts.verticality_radius / opts.points_per_radius)]
-    _, normals, cnt_v = local_pca(query, cloud_v, opts.verticality_radius, opts, "normals")
+    _, normals, cnt_v = local_pca(query, vert_cloud, opts.verticality_radius, opts, "normals")
     normals = normals * np.where(normals[:, 2] < 0, -1.0, 1.0)[:, None]
     verticality = 1.0 - np.abs(normals[:, 2])
-    cloud_s = surface[voxel_thin(surface, opts.variation_radius / opts.points_per_radius)]
-    evals, _, cnt_s = local_pca(query, cloud_s, opts.variation_radius, opts, "variation")
+    evals, _, cnt_s = local_pca(query, var_cloud, opts.variation_radius, opts, "variation")
     total = evals.sum(axis=1)
     variation = np.where(total > 0, evals[:, 0] / np.where(total > 0, total, 1.0), 0.0)
     verticality[cnt_v < MIN_NEIGHBOURS] = 1.0
     variation[cnt_s < MIN_NEIGHBOURS] = 1.0 / 3.0
     return Features(normals=normals, verticality=verticality, surface_variation=variation)
+
+
+def neighbour_spacing(opts: FeatureOptions) -> tuple[float, float]:
+    """Sample spacing of the verticality and of the variation neighbour clouds."""
+    return opts.verticality_radius / opts.points_per_radius, opts.variation_radius / opts.points_per_radius
+
+
+def features_of_cloud(query: np.ndarray, surface: np.ndarray, opts: FeatureOptions | None = None) -> Features:
+    """Features over one dense, already uniform cloud (a regular grid, say), thinned per radius."""
+    opts = opts or FeatureOptions()
+    sv, ss = neighbour_spacing(opts)
+    return compute_features(query, surface[voxel_thin(surface, sv)], surface[voxel_thin(surface, ss)], opts)

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.ndimage import distance_transform_edt, gaussian_filter, map_coordinates
 from scipy.spatial import cKDTree
 
-from .features import FeatureOptions, compute_features, sample_surface, voxel_thin
+from .features import FeatureOptions, compute_features, neighbour_spacing, sample_surface
 from .mesh import SurfaceMesh
 
 
@@ -149,17 +149,18 @@ def label_mesh(
     label_opts: LabelOptions | None = None,
     feature_opts: FeatureOptions | None = None,
 ) -> tuple[LabelledPoints, LabelGrid]:
-    """Resample the mesh uniformly, compute features and labels, and set `mesh.safety` per vertex.
+    """Resample the mesh uniformly (one sample per neighbourhood scale and one of labelled points),
+    compute features and labels, and set `mesh.safety` per vertex.
 
     A resampled point inherits the manual override if any vertex of its triangle has it.
     """
     label_opts = label_opts or LabelOptions()
     feature_opts = feature_opts or FeatureOptions()
-    dense_spacing = feature_opts.verticality_radius / feature_opts.points_per_radius
-    surface, face = sample_surface(mesh.vertices, mesh.faces, dense_spacing, rng)
-    keep = voxel_thin(surface, label_opts.label_spacing_m)
-    query, qface = surface[keep], face[keep]
-    feats = compute_features(query, surface, feature_opts)
+    spacing_v, spacing_s = neighbour_spacing(feature_opts)
+    cloud_v, _ = sample_surface(mesh.vertices, mesh.faces, spacing_v, rng)
+    cloud_s, _ = sample_surface(mesh.vertices, mesh.faces, spacing_s, rng)
+    query, qface = sample_surface(mesh.vertices, mesh.faces, label_opts.label_spacing_m, rng)
+    feats = compute_features(query, cloud_v, cloud_s, feature_opts)
     override = mesh.override[mesh.faces[qface]].any(axis=1)
     label = geometric_label(feats.verticality, feats.surface_variation, override, label_opts)
     grid = smooth_label_grid(query, label, label_opts)

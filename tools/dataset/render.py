@@ -68,6 +68,8 @@ class Renderer:
         rng = np.random.default_rng(texture_seed)
         self._textures = [_tile_texture(rng, 256) for _ in TEXTURE_TILE_M]
         self._rays: dict[tuple, np.ndarray] = {}
+        # embree builds its BVH on the first query: do it now, before any fork to worker processes.
+        self.cast(np.zeros((1, 3)), np.array([[0.0, 0.0, -1.0]]))
 
     def _camera_rays(self, camera: Camera) -> np.ndarray:
         """World ray directions; the camera-frame grid is cached per intrinsics."""

@@ -25,6 +25,7 @@ class SurveyOptions:
     chunk_m: float = 80.0  # slice side; each slice is meshed, labelled and rendered on its own
     max_edge_m: float | None = None  # drop longer Delaunay triangles (default 5x median edge)
     units_per_metre: float | None = None  # override the LAS unit detection
+    mesh_cell_m: float = 0.1  # point clouds: one median-height point per cell before triangulating
 
 
 @dataclass
@@ -114,12 +115,9 @@ def _chunk_mesh(
         remap = np.cumsum(sel) - 1
         faces = remap[cloud.faces[keep]]
     else:
-        xy = cloud.xyz[sel, :2]
-        _, unique = np.unique(np.round(xy, 3), axis=0, return_index=True)
-        if len(unique) < len(xy):  # duplicate x, y (multiple returns): keep the first of each
-            idx = np.flatnonzero(sel)
-            sel = np.zeros_like(sel)
-            sel[idx[np.sort(unique)]] = True
+        idx = np.flatnonzero(sel)
+        sel = np.zeros_like(sel)
+        sel[idx[median_per_cell(cloud.xyz[idx], opts.mesh_cell_m)]] = True
         faces = delaunay_25d(cloud.xyz[sel, :2], opts.max_edge_m)
     n = int(sel.sum())
     return SurfaceMesh(
@@ -129,3 +127,18 @@ def _chunk_mesh(
         material=np.full(n, NO_MATERIAL),
         override=override[sel],
     )
+
+
+def median_per_cell(xyz: np.ndarray, cell: float) -> np.ndarray:
+    """Indices of the median-height point of each x, y cell (sorted).
+
+    Before a 2.5D triangulation this removes what makes the mesh spiky: several returns and strip
+    overlap at nearly the same x, y, and single-point noise; the median keeps the surface itself.
+    """
+    c = np.floor((xyz[:, :2] - xyz[:, :2].min(axis=0)) / cell).astype(np.int64)
+    key = c[:, 0] * (int(c[:, 1].max()) + 1) + c[:, 1]
+    order = np.lexsort((xyz[:, 2], key))
+    k = key[order]
+    starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+    ends = np.r_[starts[1:], len(k)]
+    return np.sort(order[(starts + ends - 1) // 2])

@@ -21,8 +21,12 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="verb", required=True)
     for verb, help_text in VERBS.items():
         module = importlib.import_module(f"tools.model.{verb}")
-        sp = sub.add_parser(verb, help=help_text, description=module.__doc__,
-                            formatter_class=argparse.RawDescriptionHelpFormatter)
+        sp = sub.add_parser(
+            verb,
+            help=help_text,
+            description=module.__doc__,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
         module.add_arguments(sp)
         sp.set_defaults(func=module.main)
     return p

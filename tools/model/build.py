@@ -69,8 +69,10 @@ def format_row(r: dict[str, Any]) -> str:
     tpu = r.get("edgetpu")
     mapping = ""
     if tpu is not None:
-        mapping = "all ops on the Edge TPU" if tpu["fully_mapped"] else (
-            f"{tpu['mapped_ops']} ops on TPU, {tpu['cpu_ops']} on CPU from {tpu['first_cpu_op']}"
+        mapping = (
+            "all ops on the Edge TPU"
+            if tpu["fully_mapped"]
+            else (f"{tpu['mapped_ops']} ops on TPU, {tpu['cpu_ops']} on CPU from {tpu['first_cpu_op']}")
         )
     size = f"{r['tflite_kib']:>5} KiB" if "tflite_kib" in r else ""
     return (
@@ -80,7 +82,9 @@ def format_row(r: dict[str, Any]) -> str:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("presets", nargs="*", default=list(PRESETS), help=f"presets ({', '.join(PRESETS)}; default all)")
+    p.add_argument(
+        "presets", nargs="*", default=list(PRESETS), help=f"presets ({', '.join(PRESETS)}; default all)"
+    )
     p.add_argument("--size", type=int, nargs=2, metavar=("H", "W"), help="input size (default the preset's)")
     p.add_argument("--width-multiplier", type=float, default=1.0, help="scale every stage's filters")
     p.add_argument("--bridge", type=int, help="bridge filters (paper: 16, as the author's code does)")
@@ -99,7 +103,9 @@ def main(args: argparse.Namespace) -> int:
         return 2
     rows = []
     if not args.json:
-        print(f"{'preset':<10} {'input':<12} {'filters':<18} {'brdg':>4} {'head':<8} {'params':>9} {'GMAC':>7}")
+        print(
+            f"{'preset':<10} {'input':<12} {'filters':<18} {'brdg':>4} {'head':<8} {'params':>9} {'GMAC':>7}"
+        )
     for name in args.presets:
         try:
             spec = spec_from_args(name, args)

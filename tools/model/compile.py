@@ -18,9 +18,10 @@ INSTALL_HELP = """\
 edgetpu_compiler is not on PATH. It is distributed only as an x86-64 Debian package from Coral's
 apt repository (no PyPI wheel, no ARM build). On an x86-64 Debian/Ubuntu machine:
 
-  curl https://packages.cloud.google.com/apt/doc/apt-key.gpg | sudo gpg --dearmor -o /usr/share/keyrings/coral.gpg
-  echo "deb [signed-by=/usr/share/keyrings/coral.gpg] https://packages.cloud.google.com/apt coral-edgetpu-stable main" \\
-    | sudo tee /etc/apt/sources.list.d/coral-edgetpu.list
+  curl https://packages.cloud.google.com/apt/doc/apt-key.gpg \\
+    | sudo gpg --dearmor -o /usr/share/keyrings/coral.gpg
+  echo "deb [signed-by=/usr/share/keyrings/coral.gpg] https://packages.cloud.google.com/apt \\
+    coral-edgetpu-stable main" | sudo tee /etc/apt/sources.list.d/coral-edgetpu.list
   sudo apt-get update && sudo apt-get install edgetpu-compiler
 
 then rerun this command (or run `edgetpu_compiler -s -o DIR MODEL.tflite` yourself and put the
@@ -43,12 +44,18 @@ def compile_model(model: Path, compiler: str | None = None, timeout_s: float = 6
     if exe is None:
         raise FileNotFoundError(INSTALL_HELP)
     result = subprocess.run(
-        compile_command(exe, model, model.parent), capture_output=True, text=True, timeout=timeout_s, check=False
+        compile_command(exe, model, model.parent),
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        check=False,
     )
     print(result.stdout, end="")
     out = compiled_path(model)
     if result.returncode != 0 or not out.is_file():
-        raise RuntimeError(f"{exe} failed (exit {result.returncode}): {result.stderr.strip() or result.stdout[-500:]}")
+        raise RuntimeError(
+            f"{exe} failed (exit {result.returncode}): {result.stderr.strip() or result.stdout[-500:]}"
+        )
     return out
 
 

@@ -57,7 +57,13 @@ def resize_input(model: keras.Model, height: int, width: int) -> keras.Model:
     return clone
 
 
-def load_images(chosen: list[ds.Sample], height: int, width: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+def _names(dirs: Path | list[Path]) -> str:
+    return ", ".join(str(d) for d in dirs) if isinstance(dirs, list) else str(dirs)
+
+
+def load_images(
+    chosen: list[ds.Sample], height: int, width: int
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """uint8 images and bool masks of `chosen`, fitted to height x width."""
     images = [ds.fit_to(ds.read_gray(s.image), height, width) for s in chosen]
     masks = [ds.fit_to(ds.read_mask(s.mask), height, width, nearest=True) for s in chosen]
@@ -66,7 +72,7 @@ def load_images(chosen: list[ds.Sample], height: int, width: int) -> tuple[list[
 
 def convert(
     keras_path: Path,
-    data_dir: Path,
+    data_dir: Path | list[Path],
     out_path: Path,
     *,
     height: int = 512,
@@ -94,7 +100,7 @@ def convert(
 
     all_samples = ds.load_samples(data_dir)
     rep_split = "representative" if any(s.split == "representative" for s in all_samples) else "train"
-    rep = ds.split(all_samples, rep_split)[:representative_count]
+    rep = ds.spread(ds.split(all_samples, rep_split), representative_count)
     rep_images, _ = load_images(rep, height, width)
     flatbuffer = quantize_keras(model, representative_from_images(rep_images, scale, offset))
 
@@ -106,7 +112,9 @@ def convert(
         "metrics": {"keras": training.get("metrics")},
         "converted_at": [height, width],
         "trained_at": training.get("crop"),
-        "representative": f"{len(rep)} images of split '{rep_split}' of {data_dir} plus a 0..255 ramp",
+        "representative": (
+            f"{len(rep)} images of split '{rep_split}' of {_names(data_dir)} plus a 0..255 ramp"
+        ),
         "tools": tool_versions(),
         "command": command,
     }
@@ -137,14 +145,14 @@ def convert(
     test = [s for s in all_samples if s.split == "test"]
     checks: dict[str, Any] = {}
     if exact_images > 0:
-        ex_images, _ = load_images((test or rep)[:exact_images], height, width)
+        ex_images, _ = load_images(ds.spread(test or rep, exact_images), height, width)
         try:
             exact = verify.emulator_vs_reference(out_path, ex_images)
             checks["emulator_vs_builtin_ref"] = {**exact.__dict__, "exact": exact.exact}
         except Exception as exc:  # the emulator is another team's code: report, do not crash the tool
             checks["emulator_vs_builtin_ref"] = {"exact": False, "error": f"{type(exc).__name__}: {exc}"}
     if test:
-        chosen = test if agreement_images <= 0 else test[:agreement_images]
+        chosen = ds.spread(test, agreement_images)
         images, masks = load_images(chosen, height, width)
         safe_index = classes.index("safe")
         agree = verify.agreement(
@@ -170,15 +178,31 @@ def convert(
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", type=Path, help="trained Keras model (.keras), e.g. out/train/best.keras")
-    p.add_argument("--data", type=Path, required=True, help="data set dir (images/, masks/, index.csv)")
+    p.add_argument(
+        "--data", type=Path, nargs="+", required=True, help="data set dir(s) (images/, masks/, index.csv)"
+    )
     p.add_argument("--out", type=Path, required=True, help="output .tflite; its .json goes beside it")
-    p.add_argument("--size", type=int, nargs=2, default=(512, 512), metavar=("H", "W"),
-                   help="conversion input size (default 512 512)")
+    p.add_argument(
+        "--size",
+        type=int,
+        nargs=2,
+        default=(512, 512),
+        metavar=("H", "W"),
+        help="conversion input size (default 512 512)",
+    )
     p.add_argument("--representative", type=int, default=64, help="representative images (default 64)")
-    p.add_argument("--exact-images", type=int, default=2,
-                   help="test images for the emulator == BUILTIN_REF check (0 skips it; default 2)")
-    p.add_argument("--agreement-images", type=int, default=0,
-                   help="test images for the float agreement check (default 0 = the whole test split)")
+    p.add_argument(
+        "--exact-images",
+        type=int,
+        default=2,
+        help="test images for the emulator == BUILTIN_REF check (0 skips it; default 2)",
+    )
+    p.add_argument(
+        "--agreement-images",
+        type=int,
+        default=0,
+        help="test images for the float agreement check (default 0 = the whole test split)",
+    )
     p.add_argument("--theta-safe", type=float, default=PAPER_THETA_SAFE)
     p.add_argument("--theta-danger", type=float, default=PAPER_THETA_DANGER)
     p.add_argument("--name", help="model name in the metadata (default: output file stem)")
@@ -186,7 +210,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     if args.model.suffix != ".keras" or not args.model.is_file():
-        raise SystemExit(f"convert: error: {args.model}: not a .keras file (train one with tools.model train)")
+        raise SystemExit(
+            f"convert: error: {args.model}: not a .keras file (train one with tools.model train)"
+        )
     if args.out.suffix != ".tflite":
         raise SystemExit(f"convert: error: --out {args.out}: must end in .tflite")
     try:

@@ -121,7 +121,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=FIXTURE_DIR, help="fixture folder (%(default)s)")
     parser.add_argument("--only", nargs="*", help="fixture stems to build (default: all)")
     parser.add_argument(
-        "--placeholder", action="store_true", help="also copy unet_paper to models/landing_unet.* as placeholder"
+        "--placeholder",
+        action="store_true",
+        help="also copy unet_paper to models/landing_unet.* as placeholder",
     )
     args = parser.parse_args(argv)
     built = {}

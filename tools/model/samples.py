@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,7 +46,9 @@ def _rows(root: Path) -> list[dict[str, str]]:
         if not isinstance(rows, list):
             raise DatasetError(f"{json_path}: expected a list of samples (or {{'samples': [...]}})")
         return [{k: str(v) for k, v in r.items()} for r in rows]
-    raise DatasetError(f"data set {root}: no index.csv or index.json (build it with python -m tools.dataset build)")
+    raise DatasetError(
+        f"data set {root}: no index.csv or index.json (build it with python -m tools.dataset build)"
+    )
 
 
 def _pick(row: dict[str, str], keys: tuple[str, ...], what: str, where: Path) -> str:
@@ -62,8 +65,10 @@ def _resolve(root: Path, name: str, sub: str) -> Path:
     return root / p if (root / p).exists() or p.parts[:1] == (sub,) else root / sub / p
 
 
-def load_samples(root: str | Path) -> list[Sample]:
-    """Every sample listed in the index of data set `root`, with paths resolved."""
+def load_samples(root: str | Path | Sequence[str | Path]) -> list[Sample]:
+    """Every sample listed in the index of data set `root` (or of several, concatenated)."""
+    if not isinstance(root, (str, Path)):
+        return [s for r in root for s in load_samples(r)]
     root = Path(root)
     if not root.is_dir():
         raise DatasetError(f"data set {root}: not a directory")
@@ -115,3 +120,11 @@ def summary(samples: list[Sample]) -> dict[str, int]:
     for smp in samples:
         counts[smp.split] += 1
     return counts
+
+
+def spread(items: list[Sample], count: int) -> list[Sample]:
+    """At most `count` items evenly spaced over `items` (so every data set directory is drawn from)."""
+    if count <= 0 or count >= len(items):
+        return list(items)
+    step = len(items) / count
+    return [items[int(i * step)] for i in range(count)]

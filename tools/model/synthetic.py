@@ -31,7 +31,10 @@ def structured_image(rng: np.random.Generator, height: int, width: int) -> np.nd
         level = rng.uniform(20, 235)
         if rng.random() < 0.5:
             y0, x0 = rng.integers(0, height), rng.integers(0, width)
-            bh, bw = rng.integers(height // 16 + 1, height // 3 + 2), rng.integers(width // 16 + 1, width // 3 + 2)
+            bh, bw = (
+                rng.integers(height // 16 + 1, height // 3 + 2),
+                rng.integers(width // 16 + 1, width // 3 + 2),
+            )
             img[y0 : y0 + bh, x0 : x0 + bw] = level
         else:
             cy, cx = rng.uniform(0, height), rng.uniform(0, width)

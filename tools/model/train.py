@@ -1,4 +1,4 @@
-"""`python -m tools.model train DATA --out DIR`: train the U-Net on a data set directory.
+"""`python -m tools.model train DATA [DATA...] --out DIR`: train the U-Net on data set directories.
 
 Paper defaults: Adam, learning rate 5e-5, up to 100 epochs, early stopping on the test loss with
 patience 15, categorical cross-entropy (binary for the logistic head) and accuracy, N repeated runs
@@ -51,7 +51,7 @@ def _decode(tf: Any, path: Any) -> Any:
     return tf.io.decode_png(tf.io.read_file(path), channels=1)
 
 
-def make_datasets(tf: Any, data: Path, cfg: TrainConfig, head: str) -> tuple[Any, Any, dict[str, Any]]:
+def make_datasets(tf: Any, data: list[Path], cfg: TrainConfig, head: str) -> tuple[Any, Any, dict[str, Any]]:
     """(train, test) tf.data pipelines and a data summary.
 
     Train: cached decoded images -> shuffle -> random crop (image and mask together) -> flips and
@@ -97,24 +97,29 @@ def make_datasets(tf: Any, data: Path, cfg: TrainConfig, head: str) -> tuple[Any
         return to_xy(both[..., :1], both[..., 1:])
 
     def paths(chosen: list[ds.Sample]) -> Any:
-        return tf.data.Dataset.from_tensor_slices(([str(s.image) for s in chosen], [str(s.mask) for s in chosen]))
+        return tf.data.Dataset.from_tensor_slices(
+            ([str(s.image) for s in chosen], [str(s.mask) for s in chosen])
+        )
 
     autotune = tf.data.AUTOTUNE
     train_ds = (
-        paths(train).map(load, num_parallel_calls=autotune).cache()
+        paths(train)
+        .map(load, num_parallel_calls=autotune)
+        .cache()
         .shuffle(len(train), seed=cfg.seed, reshuffle_each_iteration=True)
-        .map(augment, num_parallel_calls=autotune).batch(cfg.batch_size, drop_remainder=True).prefetch(2)
+        .map(augment, num_parallel_calls=autotune)
+        .batch(cfg.batch_size, drop_remainder=True)
+        .prefetch(2)
     )
     if cfg.steps_per_epoch:
         train_ds = train_ds.repeat()
     if cfg.test_images:
-        test = test[: cfg.test_images]
-    test_ds = (
-        paths(test).map(load).flat_map(tiles).map(split_xy).batch(cfg.batch_size).cache().prefetch(2)
-    )
+        test = ds.spread(test, cfg.test_images)
+    test_ds = paths(test).map(load).flat_map(tiles).map(split_xy).batch(cfg.batch_size).cache().prefetch(2)
     first = ds.read_gray(train[0].image)
     summary = {
-        "dir": str(data),
+        "dirs": [str(d) for d in data],
+        "counts_per_dir": {str(d): ds.summary(ds.load_samples(d)) for d in data},
         "counts": ds.summary(all_samples),
         "image_size": list(first.shape),
         "safe_fraction_train": _safe_fraction(train[:200]),
@@ -145,8 +150,12 @@ def make_state_callback(keras: Any, run_dir: Path, state: dict[str, Any], cfg: T
             state["epoch"] = epoch + 1
             best = state["best_val_loss"]
             if best is None or loss < best:
-                state.update(best_val_loss=loss, best_epoch=epoch + 1, wait=0,
-                             best_logs={k: float(v) for k, v in logs.items()})
+                state.update(
+                    best_val_loss=loss,
+                    best_epoch=epoch + 1,
+                    wait=0,
+                    best_logs={k: float(v) for k, v in logs.items()},
+                )
                 self.model.save(run_dir / "best.keras")
             else:
                 state["wait"] += 1
@@ -188,7 +197,9 @@ def plot_curves(log_csv: Path, png: Path, title: str) -> None:
     plt.close(fig)
 
 
-def train_run(spec: UNetSpec, cfg: TrainConfig, data: Path, run_dir: Path, seed: int, t0: float) -> dict[str, Any]:
+def train_run(
+    spec: UNetSpec, cfg: TrainConfig, data: list[Path], run_dir: Path, seed: int, t0: float
+) -> dict[str, Any]:
     """One (resumable) run; returns its state (best test loss and that epoch's logs)."""
     import keras
     import tensorflow as tf
@@ -235,11 +246,15 @@ def train_run(spec: UNetSpec, cfg: TrainConfig, data: Path, run_dir: Path, seed:
 
 def _named_accuracy(keras: Any, metric: str) -> Any:
     """The accuracy metric, named `accuracy` so logs read `accuracy`/`val_accuracy` for either head."""
-    cls = keras.metrics.CategoricalAccuracy if metric == "categorical_accuracy" else keras.metrics.BinaryAccuracy
+    cls = (
+        keras.metrics.CategoricalAccuracy
+        if metric == "categorical_accuracy"
+        else keras.metrics.BinaryAccuracy
+    )
     return cls(name="accuracy")
 
 
-def train(spec: UNetSpec, cfg: TrainConfig, data: Path, out: Path, command: str) -> dict[str, Any]:
+def train(spec: UNetSpec, cfg: TrainConfig, data: list[Path], out: Path, command: str) -> dict[str, Any]:
     """All runs; the lowest-test-loss run's model becomes out/best.keras with out/best.train.json."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
@@ -265,23 +280,45 @@ def train(spec: UNetSpec, cfg: TrainConfig, data: Path, out: Path, command: str)
     record = {
         "architecture": asdict(spec),
         "crop": [cfg.crop, cfg.crop],
-        "normalization": {"input_scale": INPUT_SCALE, "input_offset": INPUT_OFFSET,
-                          "note": "pixel/255 once (the author's code divided by 255 twice)"},
-        "training": {**asdict(cfg), "optimizer": "adam", "best_run": best_i, "best_epoch": best["best_epoch"],
-                     "epochs_run": best["epoch"], "runs_done": len(results),
-                     "augmentations": ["random crop", "flip lr", "flip ud", "rot90", "brightness 0.15",
-                                       "contrast 0.7-1.3"],
-                     "wall_minutes": round((time.monotonic() - t0) / 60, 1),
-                     "stopped_for_time": bool(best.get("stopped_for_time"))},
+        "normalization": {
+            "input_scale": INPUT_SCALE,
+            "input_offset": INPUT_OFFSET,
+            "note": "pixel/255 once (the author's code divided by 255 twice)",
+        },
+        "training": {
+            **asdict(cfg),
+            "optimizer": "adam",
+            "best_run": best_i,
+            "best_epoch": best["best_epoch"],
+            "epochs_run": best["epoch"],
+            "runs_done": len(results),
+            "augmentations": [
+                "random crop",
+                "flip lr",
+                "flip ud",
+                "rot90",
+                "brightness 0.15",
+                "contrast 0.7-1.3",
+            ],
+            "wall_minutes": round((time.monotonic() - t0) / 60, 1),
+            "stopped_for_time": bool(best.get("stopped_for_time")),
+        },
         "data": data_summary,
         "metrics": {
-            "train_loss": logs.get("loss"), "train_accuracy": logs.get("accuracy"),
-            "test_loss": logs.get("val_loss"), "test_accuracy": logs.get("val_accuracy"),
+            "train_loss": logs.get("loss"),
+            "train_accuracy": logs.get("accuracy"),
+            "test_loss": logs.get("val_loss"),
+            "test_accuracy": logs.get("val_accuracy"),
             "test_scored_on": (
                 f"{cfg.test_images or 'all'} test images, each cut into {cfg.crop}x{cfg.crop} tiles "
                 "covering its central square"
             ),
-            "paper": {"train_accuracy": 0.667, "test_accuracy": 0.815, "train_loss": 0.613, "test_loss": 0.373},
+            "paper": {
+                "train_accuracy": 0.667,
+                "test_accuracy": 0.815,
+                "train_loss": 0.613,
+                "test_loss": 0.373,
+            },
             "runs": {f"run{i}": s.get("best_val_loss") for i, s in results},
         },
         "tools": tool_versions(),
@@ -293,7 +330,7 @@ def train(spec: UNetSpec, cfg: TrainConfig, data: Path, out: Path, command: str)
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     d = TrainConfig()
-    p.add_argument("data", type=Path, help="data set dir from python -m tools.dataset build")
+    p.add_argument("data", type=Path, nargs="+", help="data set dir(s) from python -m tools.dataset build")
     p.add_argument("--out", type=Path, required=True, help="output dir (checkpoints, logs, best.keras)")
     p.add_argument("--preset", choices=list(PRESETS), default="paper")
     p.add_argument("--width-multiplier", type=float, default=1.0)
@@ -309,7 +346,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=d.seed, help="run i uses seed + i")
     p.add_argument("--steps-per-epoch", type=int, help="batches per epoch (default: one pass over train)")
     p.add_argument("--max-minutes", type=float, help="stop after the epoch that passes this wall time")
-    p.add_argument("--test-images", type=int, help="score only the first N test images each epoch")
+    p.add_argument("--test-images", type=int, help="score N test images (evenly spread) each epoch")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -326,15 +363,27 @@ def main(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"train: error: {exc}")
         return 2
-    cfg = TrainConfig(args.epochs, args.patience, args.lr, args.batch, args.crop, args.runs, args.seed,
-                      args.steps_per_epoch, args.max_minutes, args.test_images)
+    cfg = TrainConfig(
+        args.epochs,
+        args.patience,
+        args.lr,
+        args.batch,
+        args.crop,
+        args.runs,
+        args.seed,
+        args.steps_per_epoch,
+        args.max_minutes,
+        args.test_images,
+    )
     try:
         record = train(spec, cfg, args.data, args.out, command_line("python -m tools.model train", args.argv))
     except ds.DatasetError as exc:
         print(f"train: error: {exc}")
         return 2
     m = record["metrics"]
-    print(f"best run {record['training']['best_run']} epoch {record['training']['best_epoch']}: "
-          f"test loss {m['test_loss']:.4f} accuracy {m['test_accuracy']:.4f} "
-          f"(paper: 0.373 / 0.815); wrote {args.out / 'best.keras'}")
+    print(
+        f"best run {record['training']['best_run']} epoch {record['training']['best_epoch']}: "
+        f"test loss {m['test_loss']:.4f} accuracy {m['test_accuracy']:.4f} "
+        f"(paper: 0.373 / 0.815); wrote {args.out / 'best.keras'}"
+    )
     return 0

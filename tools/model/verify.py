@@ -90,8 +90,12 @@ def agreement(
     input_offset: float,
     safe_index: int,
 ) -> Agreement:
-    """Compare the uint8 model (LiteRT BUILTIN_REF) with `float_predict` on normalized inputs."""
-    ref = open_backend(model_path, "litert", resolver="ref")
+    """Compare the uint8 model with `float_predict` on normalized inputs.
+
+    The uint8 model runs on LiteRT's default (XNNPACK) kernels: ~50x faster than BUILTIN_REF and
+    within 1-2 LSB of it (kernels spec §5), which does not matter for a pixel accuracy.
+    """
+    ref = open_backend(model_path, "litert")
     agree = acc_q = acc_f = total = 0
     try:
         for img, mask in zip(images, masks, strict=True):

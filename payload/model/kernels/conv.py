@@ -19,10 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.lib.stride_tricks import as_strided
 
-from payload.model.kernels.quant import mbqm_fast, round_half_away
+from payload.model.kernels.quant import INT32_MIN, mbqm_fast, round_half_away
 
 FLOAT32_EXACT = 2**24
 BLOCK_ELEMENTS = 1 << 21  # im2col block size (floats): bounds the temporary to ~8 MB in float32
+ACC_BLOCK = 1 << 16  # accumulator block (outputs): keeps the int64 requantization passes in cache
 
 
 def center_of(dtype: np.dtype) -> int:
@@ -52,7 +53,7 @@ def pad_before(size: int, k: int, stride: int, dilation: int, out: int) -> int:
 
 @dataclass(frozen=True)
 class Requant:
-    """Per-channel requantization of an int64 accumulator to the output dtype (fixed-point MBQM)."""
+    """Per-channel requantization of an int32-ranged accumulator to the output dtype (fixed-point MBQM)."""
 
     multiplier: np.ndarray  # int64 [O] (or [1])
     shift: np.ndarray  # int64 [O]
@@ -66,6 +67,33 @@ class Requant:
         h += self.zero_point
         np.clip(h, self.lo, self.hi, out=h)
         return h.astype(self.dtype)
+
+    def with_bias(self, acc: np.ndarray, bias: np.ndarray) -> np.ndarray:
+        """requant(acc + bias) for float `acc` holding exact integers, in as few int64 passes as possible.
+
+        Same arithmetic as `mbqm_fast` when every shift is <= 0 (multiplier < 1, the conv case):
+        the bias and the SRDHM nudge are folded into one add, bias*M + 2^30 (|acc + bias| < 2^31 and
+        M < 2^31 keep every term below 2^63); the zero point is added after the clamp, in the output type.
+        """
+        if np.any(self.shift > 0) or np.any(self.multiplier == INT32_MIN):
+            a = acc.astype(np.int64)
+            a += bias
+            return self(a)
+        right = -self.shift
+        h = acc.astype(np.int64)
+        h *= self.multiplier
+        h += bias * self.multiplier + (1 << 30)
+        h >>= 31
+        neg = h >> 63  # -1 where negative: ties then round away from zero
+        if np.any(right == 0):
+            neg &= -(right > 0).astype(np.int64)
+        h += neg
+        h += np.where(right > 0, np.int64(1) << np.maximum(right - 1, 0), 0)
+        h >>= right
+        np.clip(h, self.lo - self.zero_point, self.hi - self.zero_point, out=h)
+        out = h.astype(self.dtype)
+        out += np.asarray(self.zero_point).astype(self.dtype) if self.zero_point else 0
+        return out
 
 
 @dataclass(frozen=True)
@@ -83,7 +111,9 @@ class DoubleRequant:
         return np.clip(y, self.lo, self.hi).astype(self.dtype)
 
 
-def _padded(x: np.ndarray, c: int, fill: int, top: int, left: int, hp: int, wp: int, dtype: np.dtype) -> np.ndarray:
+def _padded(
+    x: np.ndarray, c: int, fill: int, top: int, left: int, hp: int, wp: int, dtype: np.dtype
+) -> np.ndarray:
     """(x - c) as `dtype`, placed at (top, left) in an [N, hp, wp, C] array filled with `fill` - c."""
     n, h, w, ch = x.shape
     out = np.full((n, hp, wp, ch), fill - c, dtype=dtype)
@@ -138,7 +168,7 @@ def conv2d(
     Row-blocked im2col: each block of output rows is gathered through a strided view into a
     [rows*OW/strip, K] matrix and multiplied with the weights in one GEMM.
     """
-    n, h, w, ch = x.shape
+    n, _, _, ch = x.shape
     kh, kw = kernel
     sh, sw = stride
     dh, dw = dilation
@@ -152,21 +182,21 @@ def conv2d(
     k = w_cols.shape[0]
     o = w_cols.shape[1] // r
     out = np.empty((n, oh, ow, o), dtype=requant.dtype)
-    rows = max(1, min(oh, BLOCK_ELEMENTS // max(1, owr * k // r)))
+    rows = max(1, min(oh, BLOCK_ELEMENTS // max(1, owr * k // r), ACC_BLOCK // max(1, owr * o)))
     simple = kh == 1 and kw == 1 and sh == 1 and sw == 1 and r == 1
     for b in range(n):
         xb = xp[b]
         s0, s1, s2 = xb.strides
-        view = as_strided(xb, shape=(oh, owr // r, kh, span, ch), strides=(s0 * sh, s1 * sw * r, s0 * dh, s1, s2))
+        view = as_strided(
+            xb, shape=(oh, owr // r, kh, span, ch), strides=(s0 * sh, s1 * sw * r, s0 * dh, s1, s2)
+        )
         for r0 in range(0, oh, rows):
             r1 = min(oh, r0 + rows)
             cols = xb[r0:r1].reshape(-1, ch) if simple else view[r0:r1].reshape(-1, k)
             acc = (cols @ w_cols).reshape(r1 - r0, owr, o)
             if owr != ow:
                 acc = acc[:, :ow]
-            acc = acc.reshape(-1, o).astype(np.int64)
-            acc += bias
-            out[b, r0:r1] = requant(acc).reshape(r1 - r0, ow, o)
+            out[b, r0:r1] = requant.with_bias(acc.reshape(-1, o), bias).reshape(r1 - r0, ow, o)
     return out
 
 
@@ -200,9 +230,7 @@ def depthwise_conv2d(
             y0, x0 = ky * dh, kx * dw
             tap = xp[:, y0 : y0 + (oh - 1) * sh + 1 : sh, x0 : x0 + (ow - 1) * sw + 1 : sw]
             acc += tap * w_taps[ky, kx]
-    acc64 = acc.astype(np.int64)
-    acc64 += bias
-    return requant(acc64)
+    return requant.with_bias(acc, bias)
 
 
 def phase_weights(wq: np.ndarray, stride: tuple[int, int], dtype: np.dtype) -> np.ndarray:
@@ -243,7 +271,7 @@ def transpose_conv(
     Equivalent to scattering every input pixel through every tap into the full
     ((H-1)*sh + KH) x ((W-1)*sw + KW) map and cropping [pad : pad + out], without the scatter.
     """
-    n, h, w, ch = x.shape
+    n, _, _, ch = x.shape
     kh, kw = kernel
     sh, sw = stride
     oh, ow = out_hw
@@ -260,9 +288,8 @@ def transpose_conv(
         view = as_strided(xb, shape=(mh, mw, jh, jw, ch), strides=(s0, s1, s0, s1, s2))
         blocks = (view.reshape(-1, k) @ w_phase).reshape(mh, mw, sh, sw, o)
         full = blocks.transpose(0, 2, 1, 3, 4).reshape(mh * sh, mw * sw, o)
-        acc = full[pad[0] : pad[0] + oh, pad[1] : pad[1] + ow].reshape(-1, o).astype(np.int64)
-        acc += bias
-        out[b] = requant(acc).reshape(oh, ow, o)
+        acc = full[pad[0] : pad[0] + oh, pad[1] : pad[1] + ow].reshape(-1, o)
+        out[b] = requant.with_bias(acc, bias).reshape(oh, ow, o)
     return out
 
 

@@ -31,7 +31,15 @@ def add(
 
 
 def mul(
-    x1: np.ndarray, x2: np.ndarray, *, zp1: int, zp2: int, m: tuple[int, int], zp_out: int, lo: int, hi: int,
+    x1: np.ndarray,
+    x2: np.ndarray,
+    *,
+    zp1: int,
+    zp2: int,
+    m: tuple[int, int],
+    zp_out: int,
+    lo: int,
+    hi: int,
     dtype: np.dtype,
 ) -> np.ndarray:
     """8-bit MUL: zp_out + MBQM(wrap32((x1 - zp1)(x2 - zp2)), M, s), clamped (§3.11)."""

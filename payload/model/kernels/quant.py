@@ -128,9 +128,13 @@ def activation_range(activation: str, scale: float, zero_point: int, dtype: np.d
     if activation == "RELU":
         return max(qmin, quantize_f32(0.0, scale, zero_point)), qmax
     if activation == "RELU6":
-        return max(qmin, quantize_f32(0.0, scale, zero_point)), min(qmax, quantize_f32(6.0, scale, zero_point))
+        return max(qmin, quantize_f32(0.0, scale, zero_point)), min(
+            qmax, quantize_f32(6.0, scale, zero_point)
+        )
     if activation == "RELU_N1_TO_1":
-        return max(qmin, quantize_f32(-1.0, scale, zero_point)), min(qmax, quantize_f32(1.0, scale, zero_point))
+        return max(qmin, quantize_f32(-1.0, scale, zero_point)), min(
+            qmax, quantize_f32(1.0, scale, zero_point)
+        )
     raise ValueError(f"unsupported fused activation {activation}")
 
 

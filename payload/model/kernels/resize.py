@@ -33,7 +33,12 @@ def resize_bilinear_int8(x: np.ndarray, ys, xs) -> np.ndarray:
     wx0 = (1 << 10) - wx1
     q = x.astype(np.int64)
     r0, r1 = q[:, y0], q[:, y1]
-    o = r0[:, :, x0] * wy0 * wx0 + r1[:, :, x0] * wy1 * wx0 + r0[:, :, x1] * wy0 * wx1 + r1[:, :, x1] * wy1 * wx1
+    o = (
+        r0[:, :, x0] * wy0 * wx0
+        + r1[:, :, x0] * wy1 * wx0
+        + r0[:, :, x1] * wy0 * wx1
+        + r1[:, :, x1] * wy1 * wx1
+    )
     rnd = np.where(o > 0, 1 << 19, -(1 << 19))
     return _c_div(o + rnd, 1 << 20).astype(x.dtype)
 
@@ -53,7 +58,7 @@ def bilinear_coords_float(in_size: int, out_size: int, align_corners: bool, half
 
 
 def resize_bilinear_float(x: np.ndarray, ys, xs) -> np.ndarray:
-    """Generic (uint8) bilinear in float32, evaluated in the reference's left-to-right order, +0.5, truncated."""
+    """Generic (uint8) bilinear in float32, in the reference's left-to-right order, +0.5, truncated."""
     vy, y0, y1 = ys
     vx, x0, x1 = xs
     one = np.float32(1)

@@ -14,8 +14,15 @@ from payload.model.kernels.quant import INT32_MAX, INT32_MIN, QRANGE, quantize_m
 
 SCALED_DIFF_INTEGER_BITS = 5
 ACCUM_INTEGER_BITS = 12
-_EXP_BARREL = ((24, 1672461947), (25, 1302514674), (26, 790015084), (27, 290630308), (28, 39332535),
-               (29, 720401), (30, 242))
+_EXP_BARREL = (
+    (24, 1672461947),
+    (25, 1302514674),
+    (26, 790015084),
+    (27, 290630308),
+    (28, 39332535),
+    (29, 720401),
+    (30, 242),
+)
 
 
 def softmax_params(beta: float, s_in: float) -> tuple[int, int, int]:
@@ -25,7 +32,7 @@ def softmax_params(beta: float, s_in: float) -> tuple[int, int, int]:
     max_input_rescaled = (
         ((1 << SCALED_DIFF_INTEGER_BITS) - 1) * (1 << (31 - SCALED_DIFF_INTEGER_BITS)) / (1 << s)
     )
-    diff_min = -int(math.floor(max_input_rescaled))
+    diff_min = -math.floor(max_input_rescaled)
     return m, s, diff_min
 
 

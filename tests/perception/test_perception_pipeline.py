@@ -170,3 +170,15 @@ def test_bad_model_or_config_is_a_clear_error():
         Perception(META, PerceptionConfig(), dataclasses.replace(SPEC, dtype=np.dtype(np.float32)))
     with pytest.raises(ConfigError, match="e1_threshold"):
         Perception(META, PerceptionConfig(e1_threshold=1.5), SPEC)
+
+
+def test_output_smaller_than_input_maps_back_correctly():
+    """A model whose output is half its input resolution: coordinates still land in the source."""
+    p = perception(min_clearance_px=0.0)
+    half = np.full((SIZE // 2, SIZE // 2), 0.1, np.float32)
+    half[:, 40:] = 0.9  # the rightmost 24 of 64 columns are safe
+    d = p.decide(result_from_p_safe(half), 0.0, (1080, 1920, 3))
+    assert d.unsafe_mask.shape == (64, 64)
+    assert (d.geometry.model_w, d.geometry.crop_w) == (64, 1080)
+    u, _ = d.landing_px
+    assert 420 + 1080 * 40 / 64 < u < 1500  # inside the safe right part of the crop

@@ -119,3 +119,20 @@ def test_clearance_from_metres():
     assert clearance_px_from_metres(2.0, 20.0, 1000.0) == pytest.approx(100.0)
     with pytest.raises(ValueError):
         clearance_px_from_metres(2.0, 0.0, 1000.0)
+
+
+def test_exact_fallback_never_returns_a_pixel_below_the_minimum():
+    """Regression: the fallback's tie band (best - 0.5) must not admit pixels under the minimum."""
+    from payload.perception.landing import _fallback_exact
+
+    safe = np.zeros((21, 21), bool)
+    safe[9:12, 9:12] = True  # 3x3 block at the centre: clearance 2
+    yy, xx = np.mgrid[0:21, 0:21]
+    safe[(yy - 3) ** 2 + (xx - 3) ** 2 <= 4] = True  # a radius-2 disk in a corner: clearance sqrt(5)
+    c = _fallback_exact(safe, 2.1)  # best sqrt(5) = 2.236; the centre block (2.0) is in the tie band
+    assert (c.x, c.y) == (3, 3) and c.clearance == pytest.approx(5**0.5)
+    c = choose_landing_pixel(safe, 2.1)
+    assert (c.x, c.y) == (3, 3)
+    assert _fallback_exact(safe, 2.3) is None
+    c = _fallback_exact(safe, 1.0)  # a lower minimum: the centre block is in the tie band and wins
+    assert (c.x, c.y, c.clearance) == (10, 10, 2.0)

@@ -1,0 +1,141 @@
+"""The two real surveys in ../shared/data load, label and render end to end; mesh formats load."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.ndimage import minimum_filter
+from scipy.spatial import cKDTree
+
+from tools.dataset.camera import CameraOptions, camera_from_target
+from tools.dataset.features import FeatureOptions
+from tools.dataset.labels import LabelOptions
+from tools.dataset.render import Lighting, Renderer
+from tools.dataset.scene import LabelledScene, SurveyOptions, SurveySlices, median_per_cell
+from tools.dataset.survey import US_SURVEY_FOOT, load_survey
+
+SHARED = Path(__file__).resolve().parents[2] / "../shared"
+DATA = SHARED / "data"
+
+LONE_STAR = DATA / "lone-star.laz"
+CROP = DATA / "4_6_crop.las"
+
+
+@pytest.fixture(scope="module")
+def lone_star() -> tuple[SurveySlices, LabelledScene]:
+    slices = SurveySlices(LONE_STAR, SurveyOptions(), LabelOptions(), FeatureOptions(), seed=0)
+    return slices, next(iter(slices))
+
+
+def height_above_ground(all_xyz: np.ndarray, xyz: np.ndarray, cell: float = 2.0) -> np.ndarray:
+    """Height above a local ground estimate: the lowest raw point in the 3x3 neighbouring 2 m cells."""
+    lo = all_xyz[:, :2].min(axis=0)
+    ij = np.floor((all_xyz[:, :2] - lo) / cell).astype(int)
+    g = np.full(ij.max(axis=0)[::-1] + 1, np.inf)
+    np.minimum.at(g, (ij[:, 1], ij[:, 0]), all_xyz[:, 2])
+    g = minimum_filter(g, size=3)
+    q = np.clip(np.floor((xyz[:, :2] - lo) / cell).astype(int), 0, np.array(g.shape[::-1]) - 1)
+    return xyz[:, 2] - g[q[:, 1], q[:, 0]]
+
+
+def test_lone_star_loads_in_metres() -> None:
+    cloud = load_survey(LONE_STAR)
+    assert len(cloud.xyz) == 518862
+    assert cloud.rgb is None and cloud.intensity is not None
+    extent = np.ptp(cloud.xyz, axis=0)
+    assert 30 < extent[0] < 35 and 38 < extent[1] < 44 and 14 < extent[2] < 17
+
+
+def test_lone_star_tree_row_unsafe_open_ground_safe(lone_star) -> None:
+    """Measured (seed 0): tree points 100% unsafe; open ground about 55-60% safe (it is rough
+    grass: the 0.002 variation threshold sits near its median)."""
+    slices, scene = lone_star
+    pts = scene.points
+    hag = height_above_ground(slices.cloud.xyz, pts.xyz)
+    tree = hag > 2.0
+    dist_to_tree, _ = cKDTree(pts.xyz[tree, :2]).query(pts.xyz[:, :2])
+    open_ground = (hag < 0.3) & (dist_to_tree > 4.0)
+    assert tree.sum() > 1000 and open_ground.sum() > 500
+    tree_unsafe = 1.0 - pts.label[tree].mean()
+    open_safe = pts.label[open_ground].mean()
+    print(f"lone-star: tree row {tree_unsafe:.3f} unsafe, open ground {open_safe:.3f} safe")
+    assert tree_unsafe > 0.95
+    assert open_safe > 0.5
+    # The label mesh agrees: tree-top vertices unsafe.
+    mesh_hag = height_above_ground(slices.cloud.xyz, scene.mesh.vertices)
+    assert (scene.mesh.safety[mesh_hag > 2.0] <= 0.5).mean() > 0.95
+
+
+def test_lone_star_renders_image_and_mask(lone_star) -> None:
+    _, scene = lone_star
+    renderer = Renderer(scene.mesh)
+    x0, y0, x1, y1 = scene.aim_bounds
+    xy = np.array([[0.5 * (x0 + x1), 0.5 * (y0 + y1)]])
+    z, _ = renderer.surface_at(xy)
+    assert np.isfinite(z[0])
+    cam = camera_from_target(np.array([xy[0, 0], xy[0, 1], z[0]]), 25.0, 0.3, 1.0, 0.0,
+                             CameraOptions(width=128, height=128))  # fmt: skip
+    view = renderer.render(cam, Lighting())
+    gray, mask = view.gray(), view.mask()
+    assert view.hit.mean() > 0.3 and gray[view.hit].std() > 0.02
+    assert (mask == 0).any()
+    assert set(np.unique(mask)) <= {0, 255}
+
+
+def test_sparse_crop_survey_end_to_end() -> None:
+    """4_6_crop.las is in US survey feet (GeoKey 3076 = 9003), forest over hilly ground."""
+    cloud = load_survey(CROP)
+    np.testing.assert_allclose(np.ptp(cloud.xyz[:, 0]), 199.98 * US_SURVEY_FOOT, rtol=1e-6)
+    # Cheaper settings for this sparse forest (a spiky canopy surface has 10x its footprint area).
+    slices = SurveySlices(CROP, SurveyOptions(mesh_cell_m=1.0), LabelOptions(label_spacing_m=0.5),
+                          FeatureOptions(points_per_radius=2.0), seed=0)  # fmt: skip
+    scene = next(iter(slices))
+    canopy = height_above_ground(slices.cloud.xyz, scene.points.xyz) > 3.0
+    assert 1.0 - scene.points.label[canopy].mean() > 0.9
+    renderer = Renderer(scene.mesh)
+    z, _ = renderer.surface_at(np.array([[30.0, 30.0]]))
+    cam = camera_from_target(np.array([30.0, 30.0, z[0]]), 25.0, 0.2, 0.0, 0.0, CameraOptions(width=96, height=96))
+    view = renderer.render(cam, Lighting())
+    assert view.hit.mean() > 0.9 and view.gray()[view.hit].std() > 0.02
+    assert (view.mask()[view.hit] == 0).mean() > 0.5
+
+
+def test_ply_and_obj_meshes_load_with_their_faces(tmp_path: Path) -> None:
+    import trimesh
+
+    n = 21
+    g = np.mgrid[0:n, 0:n].reshape(2, -1).T * 0.5
+    from tools.dataset.mesh import grid_faces
+
+    verts = np.column_stack([g[:, ::-1], 0.02 * g[:, 0]])
+    mesh = trimesh.Trimesh(verts, grid_faces(n, n), process=False)
+    mesh.visual.vertex_colors = np.tile([200, 100, 50, 255], (len(verts), 1))
+    for suffix in (".ply", ".obj"):
+        path = tmp_path / f"m{suffix}"
+        mesh.export(path)
+        cloud = load_survey(path)
+        assert cloud.faces is not None and len(cloud.faces) == len(mesh.faces)
+        scene = next(iter(SurveySlices(path, SurveyOptions(), LabelOptions(), FeatureOptions(), seed=0)))
+        assert len(scene.mesh.faces) == len(mesh.faces)
+        if suffix == ".ply":
+            np.testing.assert_allclose(scene.mesh.colors[0], [200 / 255, 100 / 255, 50 / 255], atol=1e-6)
+
+
+def test_median_per_cell_keeps_the_median_point() -> None:
+    xyz = np.array([[0.01, 0.01, 5.0], [0.02, 0.03, 1.0], [0.05, 0.02, 3.0], [0.5, 0.5, 9.0]])
+    np.testing.assert_array_equal(median_per_cell(xyz, 0.1), [2, 3])
+
+
+def test_bad_survey_paths_fail_clearly(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="no such survey"):
+        load_survey(tmp_path / "missing.laz")
+    bad = tmp_path / "x.xyz"
+    bad.write_text("1 2 3\n")
+    with pytest.raises(ValueError, match="unsupported survey format"):
+        load_survey(bad)
+    broken = tmp_path / "broken.las"
+    broken.write_bytes(b"not a las file")
+    with pytest.raises(ValueError, match="cannot read LAS"):
+        load_survey(broken)
