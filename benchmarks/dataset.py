@@ -1,5 +1,6 @@
 """Data-set generation speed: scene build, image/mask pairs per second, features on 1M points and
-their working memory. Run: `.venv/bin/python benchmarks/dataset.py` (add --big for 10M points)."""
+their working memory. Run: `.venv/bin/python benchmarks/dataset.py` (add --big for a 10M-point
+survey's peak memory)."""
 
 from __future__ import annotations
 
@@ -16,13 +17,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tools.dataset.dataset import BuildOptions, build, render_pair  # noqa: E402
-from tools.dataset.features import FeatureOptions, compute_features, neighbour_spacing, sample_surface  # noqa: E402
-from tools.dataset.labels import LabelOptions  # noqa: E402
-from tools.dataset.mesh import grid_faces  # noqa: E402
-from tools.dataset.render import Renderer  # noqa: E402
-from tools.dataset.scene import procedural_scene  # noqa: E402
-from tools.dataset.terrain import TerrainOptions  # noqa: E402
+from tools.dataset.dataset import BuildOptions, build, render_pair
+from tools.dataset.features import FeatureOptions, compute_features, neighbour_spacing, sample_surface
+from tools.dataset.labels import LabelOptions
+from tools.dataset.mesh import grid_faces
+from tools.dataset.render import Renderer
+from tools.dataset.scene import procedural_scene
+from tools.dataset.terrain import TerrainOptions
 
 
 def timed(fn):
@@ -32,26 +33,32 @@ def timed(fn):
 
 
 def bench_render(pairs: int) -> None:
-    scene, wall, cpu = timed(lambda: procedural_scene(1, TerrainOptions(), LabelOptions(), FeatureOptions()))
+    scene, wall, _ = timed(lambda: procedural_scene(1, TerrainOptions(), LabelOptions(), FeatureOptions()))
     print(f"procedural scene (128 m, {len(scene.mesh.faces):,} triangles) terrain+labels: {wall:.1f} s wall")
     renderer, wall, _ = timed(lambda: Renderer(scene.mesh))
     print(f"embree scene build: {wall:.1f} s")
     opts = BuildOptions()
     walls, cpus = [], []
     for i in range(pairs):
+
         def one(i=i):
             image, mask, _ = render_pair(renderer, scene, np.random.default_rng([0, i]), opts)
             cv2.imencode(".png", image)
             cv2.imencode(".png", mask)
+
         _, w, c = timed(one)
         walls.append(w)
         cpus.append(c)
     med_w, med_c = statistics.median(walls), statistics.median(cpus)
-    print(f"512x512 pair (cast+shade+shadows+augment+PNG), 1 process: median {med_w * 1e3:.0f} ms wall, "
-          f"{med_c * 1e3:.0f} ms CPU -> {1 / med_w:.1f} pairs/s wall, {1 / med_c:.1f} pairs/s per core")  # fmt: skip
+    print(
+        f"512x512 pair (cast+shade+shadows+augment+PNG), 1 process: median {med_w * 1e3:.0f} ms wall, "
+        f"{med_c * 1e3:.0f} ms CPU -> {1 / med_w:.1f} pairs/s wall, {1 / med_c:.1f} pairs/s per core"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         _, wall, _ = timed(lambda: build(Path(tmp), [(scene, pairs)], BuildOptions(count=pairs), workers=2))
-    print(f"build() with 2 worker processes, {pairs} pairs on the warm scene: {pairs / wall:.1f} pairs/s wall")
+    print(
+        f"build() with 2 worker processes, {pairs} pairs on the warm scene: {pairs / wall:.1f} pairs/s wall"
+    )
 
 
 def rough_terrain(side: float, spacing: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -75,22 +82,60 @@ def bench_features(points: int) -> None:
     peak = tracemalloc.get_traced_memory()[1] - base
     tracemalloc.stop()
     out_bytes = len(query) * 8 * (3 + 1 + 1)
-    print(f"features on {len(query):,} query points ({len(cloud_v):,} + {len(cloud_s):,} neighbour points): "
-          f"{wall:.1f} s wall, {cpu:.1f} s CPU; peak extra memory {peak / 2**20:.0f} MiB "
-          f"(of which results {out_bytes / 2**20:.0f} MiB)")  # fmt: skip
+    print(
+        f"features on {len(query):,} query points ({len(cloud_v):,} + {len(cloud_s):,} neighbour points): "
+        f"{wall:.1f} s wall, {cpu:.1f} s CPU; peak extra memory {peak / 2**20:.0f} MiB "
+        f"(of which results {out_bytes / 2**20:.0f} MiB)"
+    )
+
+
+def bench_big_survey(points: int) -> None:
+    """A synthetic airborne LAS of `points` points (390 pts/m^2, like lone-star) labelled chunk by
+    chunk: peak RSS stays near one chunk's working set plus the raw cloud."""
+    import resource
+
+    import laspy
+
+    from tools.dataset.scene import SurveyOptions, SurveySlices
+
+    rng = np.random.default_rng(0)
+    side = float(np.sqrt(points / 390.0))
+    xy = rng.uniform(0, side, (points, 2))
+    z = 0.5 * np.sin(xy[:, 0] / 7.0) + rng.normal(0, 0.02, points)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "big.las"
+        header = laspy.LasHeader(point_format=1, version="1.2")
+        header.scales = [0.001, 0.001, 0.001]
+        las = laspy.LasData(header)
+        las.x, las.y, las.z = xy[:, 0], xy[:, 1], z
+        las.intensity = rng.integers(100, 2000, points).astype(np.uint16)
+        las.write(path)
+        del las, xy, z
+        rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        t0 = time.perf_counter()
+        slices = SurveySlices(path, SurveyOptions(), LabelOptions(), FeatureOptions(), seed=0)
+        n = 0
+        for scene in slices:
+            n += len(scene.points.xyz)
+        wall = time.perf_counter() - t0
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(
+        f"survey of {points:,} points ({side:.0f} m square, {len(slices)} chunks of 80 m): labelled "
+        f"{n:,} points in {wall:.0f} s; peak RSS {rss:.0f} MiB (before loading {rss0:.0f} MiB)"
+    )
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--pairs", type=int, default=30, help="image/mask pairs to time")
     p.add_argument("--points", type=int, default=1_000_000, help="query points for the feature benchmark")
-    p.add_argument("--big", action="store_true", help="also run features on 10M points (minutes)")
+    p.add_argument("--big", action="store_true", help="also label a synthetic 10M-point survey (minutes)")
     args = p.parse_args()
     bench_render(args.pairs)
     bench_features(args.points)
     bench_features(args.points // 4)
     if args.big:
-        bench_features(10_000_000)
+        bench_big_survey(10_000_000)
     return 0
 
 

@@ -27,6 +27,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", type=Path, default=FIXTURE)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument(
+        "--cpu-time",
+        action="store_true",
+        help="measure process CPU time instead of wall time (meaningful with OPENBLAS_NUM_THREADS=1; "
+        "on a shared machine it excludes time spent waiting for a core)",
+    )
     args = ap.parse_args(argv)
 
     from payload.model.ops import prepare
@@ -42,20 +48,22 @@ def main(argv: list[str] | None = None) -> int:
         lo, hi = (-128, 128) if t.dtype == np.int8 else (0, 256)
         feeds[t.index] = rng.integers(lo, hi, t.shape).astype(t.dtype)
 
+    clock = time.process_time if args.cpu_time else time.perf_counter
     times = np.zeros((args.repeats + 1, len(kernels)))
     for r in range(args.repeats + 1):  # the first pass warms caches and is dropped
         values = dict(feeds)
         values.update({t.index: t.data for t in graph.tensors if t.data is not None})
         for k, (op, kernel) in enumerate(zip(graph.operators, kernels, strict=True)):
-            t0 = time.perf_counter()
+            t0 = clock()
             outs = kernel([values[i] if i != -1 else None for i in op.inputs])
-            times[r, k] = time.perf_counter() - t0
+            times[r, k] = clock() - t0
             values.update(zip(op.outputs, outs, strict=True))
     med = np.median(times[1:], axis=0) * 1e3
     totals = times[1:].sum(axis=1) * 1e3
 
     threads = os.environ.get("OPENBLAS_NUM_THREADS", "-")
-    print(f"model {args.model.name}: {len(kernels)} ops, OPENBLAS_NUM_THREADS={threads}")
+    what = "CPU time" if args.cpu_time else "wall time"
+    print(f"model {args.model.name}: {len(kernels)} ops, OPENBLAS_NUM_THREADS={threads}, {what}")
     print(f"{'op':>4}  {'opcode':<16} {'input':<20} {'output':<20} {'ms':>8}")
     for k, op in enumerate(graph.operators):
         src = op.inputs[2] if op.opcode == "TRANSPOSE_CONV" else op.inputs[0]

@@ -29,6 +29,7 @@ log = logging.getLogger(__name__)
 KINDS = ("auto", "edgetpu", "litert", "numpy")
 RESOLVERS = ("default", "ref", "builtin")  # default = optimized builtins + XNNPACK
 EDGETPU_LIBRARY = "libedgetpu.so.1"
+NUMPY_BLAS_THREADS = 1  # `threads` is for LiteRT; see NumpyBackend for why numpy's BLAS gets one
 EDGETPU_CUSTOM_OP = b"edgetpu-custom-op"
 
 LITERT_MISSING = (
@@ -107,6 +108,8 @@ class NumpyBackend(Backend):
     """payload's reader and executor: no dependency beyond numpy, bit-exact with BUILTIN_REF.
 
     threads: numpy's BLAS thread count (process-wide, see `blas_threads`); None leaves it alone.
+    `open_backend` opens it with 1: with 2 OpenBLAS threads the paper U-Net ran 6x slower on
+    the loaded 2-core dev VM (4.0 s vs 0.68 s per frame), and the pipeline shares the CPU.
     """
 
     name = "numpy"
@@ -303,14 +306,17 @@ def open_backend(
     *,
     resolver: str = "default",
 ) -> Backend:
-    """Open `model_path` on backend `kind` (see module doc). Raises BackendUnavailable or ModelError."""
+    """Open `model_path` on backend `kind` (see module doc). Raises BackendUnavailable or ModelError.
+
+    threads: LiteRT's CPU threads (the numpy backend always runs BLAS on one thread).
+    """
     path = Path(model_path)
     if kind not in KINDS:
         raise BackendUnavailable(f"unknown backend {kind!r}; choose one of {', '.join(KINDS)}")
     if not path.is_file():
         raise ModelError(f"model {path}: no such file")
     if kind == "numpy":
-        return NumpyBackend(path, threads=threads)
+        return NumpyBackend(path, threads=NUMPY_BLAS_THREADS)
     if kind == "litert":
         return LiteRTBackend(path, threads=threads, resolver=resolver)
     if kind == "edgetpu":
@@ -322,7 +328,7 @@ def _open_auto(path: Path, *, threads: int, device: str, resolver: str) -> Backe
     attempts = (
         ("edgetpu", lambda: open_edgetpu(path, threads=threads, device=device)),
         ("litert", lambda: LiteRTBackend(path, threads=threads, resolver=resolver)),
-        ("numpy", lambda: NumpyBackend(path, threads=threads)),
+        ("numpy", lambda: NumpyBackend(path, threads=NUMPY_BLAS_THREADS)),
     )
     reasons: list[tuple[str, PayloadError]] = []
     for name, opener in attempts:

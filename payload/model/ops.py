@@ -358,12 +358,10 @@ def _prepare_fully_connected(c: _Ctx) -> Kernel:
     s_in, zp_in = c.qparams(x)
     s_out, zp_out = c.qparams(out)
     lo, hi = c.activation(out)
-    # LiteRT 2.3.0's reference FC requantizes in double for every 8-bit variant (verified against
-    # BUILTIN_REF; the spec's "per-tensor: integer MBQM" [S] claim gives +-1 mismatches).
-    if w.quant.per_channel:
-        mults = np.array([(float(s_in) * float(sw)) / float(s_out) for sw in w_scales])
-    else:
-        mults = np.full(o, float(np.float32(s_in) * np.float32(w_scales[0])) / float(s_out))
+    # LiteRT 2.3.0's reference FC requantizes in double for every 8-bit variant, per-tensor included
+    # (reference/fully_connected.h: round(double(acc) * (double(s_in) * double(s_w) / double(s_out)));
+    # the spec's "per-tensor: integer MBQM" [S] claim gives +-1 mismatches against BUILTIN_REF).
+    mults = np.array([(float(s_in) * float(sw)) / float(s_out) for sw in w_scales])
     requant = conv.DoubleRequant(mults, zp_out, lo, hi, out.dtype)
     center = conv.center_of(x.dtype)
     wq = wd.astype(np.int64) - zp_w

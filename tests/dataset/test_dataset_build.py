@@ -35,7 +35,7 @@ def built(tmp_path_factory) -> Path:
 
 
 def test_layout_and_index(built: Path) -> None:
-    rows = list(csv.DictReader(open(built / "index.csv")))
+    rows = list(csv.DictReader((built / "index.csv").read_text().splitlines()))
     assert len(rows) == 6
     for r in rows:
         image = cv2.imread(str(built / r["image"]), cv2.IMREAD_UNCHANGED)
@@ -55,7 +55,7 @@ def test_layout_and_index(built: Path) -> None:
 
 def test_camera_pose_in_index_reprojects_the_target(built: Path) -> None:
     """The stored pose and intrinsics put the aimed-at terrain point at the image centre."""
-    for r in csv.DictReader(open(built / "index.csv")):
+    for r in csv.DictReader((built / "index.csv").read_text().splitlines()):
         rot = np.array([[float(r[f"r{i}{j}"]) for j in range(3)] for i in range(3)])
         cam = np.array([float(r["cam_x"]), float(r["cam_y"]), float(r["cam_z"])])
         target = np.array([float(r["target_x"]), float(r["target_y"]), float(r["target_z"])])
@@ -84,20 +84,40 @@ def test_splits_have_exact_sizes() -> None:
 
 def test_help_documents_every_option_with_default() -> None:
     for sub in ("build", "label", "videos", "sites", "sample"):
-        out = subprocess.run([sys.executable, "-m", "tools.dataset", sub, "--help"], cwd=REPO,
-                             capture_output=True, text=True, check=True).stdout  # fmt: skip
+        out = subprocess.run(
+            [sys.executable, "-m", "tools.dataset", sub, "--help"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
         assert "--seed" in out and "(default:" in out
-    out = subprocess.run([sys.executable, "-m", "tools.dataset", "build", "--help"], cwd=REPO,
-                         capture_output=True, text=True, check=True).stdout  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-m", "tools.dataset", "build", "--help"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     for opt in ("--count", "--out", "--verticality-max", "--variation-max", "--sigma", "--max-deflection"):
         assert opt in out
 
 
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "tools.dataset", "build", str(tmp_path / "none.laz"), "--out", str(tmp_path / "o")],
-        cwd=REPO, capture_output=True, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "tools.dataset",
+            "build",
+            str(tmp_path / "none.laz"),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "no such survey file" in proc.stderr
     assert "Traceback" not in proc.stderr

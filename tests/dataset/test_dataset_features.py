@@ -13,7 +13,9 @@ from tools.dataset.mesh import grid_faces
 LIMIT_DEG = float(np.degrees(np.arccos(1.0 - 0.01)))  # verticality 0.01 <=> slope of 8.11 degrees
 
 
-def plane_patch(slope_deg: float, yaw: float, rng: np.random.Generator, noise: float = 0.0, size: float = 8.0):
+def plane_patch(
+    slope_deg: float, yaw: float, rng: np.random.Generator, noise: float = 0.0, size: float = 8.0
+):
     """A uniformly sampled tilted plane (spacing 0.1 m), its centre region as query points."""
     g = np.mgrid[-size / 2 : size / 2 : 0.1, -size / 2 : size / 2 : 0.1].reshape(2, -1).T
     z = np.tan(np.radians(slope_deg)) * (g[:, 0] * np.cos(yaw) + g[:, 1] * np.sin(yaw))

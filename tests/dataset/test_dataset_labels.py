@@ -28,8 +28,9 @@ def flat_grid(size: float, spacing: float) -> np.ndarray:
 def ground(size: float = 30.0, spacing: float = 0.25) -> SurfaceMesh:
     n = round(size / spacing) + 1
     v = flat_grid(size, spacing)
-    return SurfaceMesh(v, grid_faces(n, n), np.full((len(v), 3), 0.5), np.full(len(v), NO_MATERIAL),
-                       np.zeros(len(v), bool))  # fmt: skip
+    return SurfaceMesh(
+        v, grid_faces(n, n), np.full((len(v), 3), 0.5), np.full(len(v), NO_MATERIAL), np.zeros(len(v), bool)
+    )
 
 
 def test_thresholds_are_strict_and_configurable() -> None:

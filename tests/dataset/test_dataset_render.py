@@ -35,7 +35,11 @@ def spot(centre: tuple[float, float], radius: float = 0.6):
 
 @pytest.mark.parametrize(
     ("position", "roll", "point"),
-    [((0.0, 0.0, 20.0), 0.0, (3.0, 2.0)), ((-8.0, 5.0, 15.0), 0.7, (2.0, -3.0)), ((6.0, -6.0, 12.0), 2.0, (0.0, 0.0))],
+    [
+        ((0.0, 0.0, 20.0), 0.0, (3.0, 2.0)),
+        ((-8.0, 5.0, 15.0), 0.7, (2.0, -3.0)),
+        ((6.0, -6.0, 12.0), 2.0, (0.0, 0.0)),
+    ],
 )
 def test_known_point_projects_where_the_pinhole_model_says(position, roll, point) -> None:
     """A bright spot on the plane renders at u = fx X/Z + cx, v = fy Y/Z + cy (within a pixel)."""
@@ -57,7 +61,9 @@ def test_known_point_projects_where_the_pinhole_model_says(position, roll, point
 def test_nadir_camera_footprint_matches_field_of_view() -> None:
     """Looking straight down from h, the image spans 2 h tan(hfov/2) metres."""
     renderer = Renderer(plane(size=80.0))
-    cam = camera_from_target(np.zeros(3), 10.0, 0.0, 0.0, 0.0, CameraOptions(width=200, height=200, hfov_deg=90))
+    cam = camera_from_target(
+        np.zeros(3), 10.0, 0.0, 0.0, 0.0, CameraOptions(width=200, height=200, hfov_deg=90)
+    )
     view = renderer.render(cam, FLAT_LIGHT)
     np.testing.assert_allclose(view.depth[100, 0] * np.cos(np.radians(45 * 199 / 200)), 10.0, rtol=2e-3)
     ray = cam.pixel_rays().reshape(200, 200, 3)
@@ -67,6 +73,7 @@ def test_nadir_camera_footprint_matches_field_of_view() -> None:
 
 def test_image_and_mask_are_pixel_aligned() -> None:
     """Paint exactly the unsafe vertices dark: the dark pixels and the black mask pixels coincide."""
+
     def unsafe(v: np.ndarray) -> np.ndarray:
         return (np.hypot(v[:, 0] - 2.0, v[:, 1] + 1.0) < 4.0) | (v[:, 0] > 9.0)
 
@@ -76,7 +83,9 @@ def test_image_and_mask_are_pixel_aligned() -> None:
         safety=lambda v: np.where(unsafe(v), 0.0, 1.0),
     )
     renderer = Renderer(mesh)
-    cam = camera_from_target(np.zeros(3), 18.0, np.radians(30), 1.0, 0.4, CameraOptions(width=256, height=256))
+    cam = camera_from_target(
+        np.zeros(3), 18.0, np.radians(30), 1.0, 0.4, CameraOptions(width=256, height=256)
+    )
     view = renderer.render(cam, FLAT_LIGHT)
     mask = view.mask()
     dark = view.gray() < 0.5
@@ -90,7 +99,9 @@ def test_terrain_edge_and_outside_are_unsafe(rng: np.random.Generator) -> None:
     label_mesh(mesh, rng)
     renderer = Renderer(mesh)
     # Camera over the +x edge, looking at it: part of the view is past the terrain.
-    cam = camera_from_target(np.array([15.0, 0.0, 0.0]), 20.0, 0.0, 0.0, 0.0, CameraOptions(width=200, height=200))
+    cam = camera_from_target(
+        np.array([15.0, 0.0, 0.0]), 20.0, 0.0, 0.0, 0.0, CameraOptions(width=200, height=200)
+    )
     view = renderer.render(cam, FLAT_LIGHT)
     mask = view.mask()
     assert not view.hit.all() and view.hit.any()

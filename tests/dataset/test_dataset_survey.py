@@ -75,8 +75,9 @@ def test_lone_star_renders_image_and_mask(lone_star) -> None:
     xy = np.array([[0.5 * (x0 + x1), 0.5 * (y0 + y1)]])
     z, _ = renderer.surface_at(xy)
     assert np.isfinite(z[0])
-    cam = camera_from_target(np.array([xy[0, 0], xy[0, 1], z[0]]), 25.0, 0.3, 1.0, 0.0,
-                             CameraOptions(width=128, height=128))  # fmt: skip
+    cam = camera_from_target(
+        np.array([xy[0, 0], xy[0, 1], z[0]]), 25.0, 0.3, 1.0, 0.0, CameraOptions(width=128, height=128)
+    )
     view = renderer.render(cam, Lighting())
     gray, mask = view.gray(), view.mask()
     assert view.hit.mean() > 0.3 and gray[view.hit].std() > 0.02
@@ -89,14 +90,21 @@ def test_sparse_crop_survey_end_to_end() -> None:
     cloud = load_survey(CROP)
     np.testing.assert_allclose(np.ptp(cloud.xyz[:, 0]), 199.98 * US_SURVEY_FOOT, rtol=1e-6)
     # Cheaper settings for this sparse forest (a spiky canopy surface has 10x its footprint area).
-    slices = SurveySlices(CROP, SurveyOptions(mesh_cell_m=1.0), LabelOptions(label_spacing_m=0.5),
-                          FeatureOptions(points_per_radius=2.0), seed=0)  # fmt: skip
+    slices = SurveySlices(
+        CROP,
+        SurveyOptions(mesh_cell_m=1.0),
+        LabelOptions(label_spacing_m=0.5),
+        FeatureOptions(points_per_radius=2.0),
+        seed=0,
+    )
     scene = next(iter(slices))
     canopy = height_above_ground(slices.cloud.xyz, scene.points.xyz) > 3.0
     assert 1.0 - scene.points.label[canopy].mean() > 0.9
     renderer = Renderer(scene.mesh)
     z, _ = renderer.surface_at(np.array([[30.0, 30.0]]))
-    cam = camera_from_target(np.array([30.0, 30.0, z[0]]), 25.0, 0.2, 0.0, 0.0, CameraOptions(width=96, height=96))
+    cam = camera_from_target(
+        np.array([30.0, 30.0, z[0]]), 25.0, 0.2, 0.0, 0.0, CameraOptions(width=96, height=96)
+    )
     view = renderer.render(cam, Lighting())
     assert view.hit.mean() > 0.9 and view.gray()[view.hit].std() > 0.02
     assert (view.mask()[view.hit] == 0).mean() > 0.5
@@ -139,3 +147,15 @@ def test_bad_survey_paths_fail_clearly(tmp_path: Path) -> None:
     broken.write_bytes(b"not a las file")
     with pytest.raises(ValueError, match="cannot read LAS"):
         load_survey(broken)
+
+
+def test_chunks_tile_the_survey_with_margins() -> None:
+    from tools.dataset.mesh import chunks, in_bounds
+
+    tiles = list(chunks((0.0, 0.0, 160.1, 75.0), 80.0, 9.5))
+    assert len(tiles) == 3 * 1
+    pts = np.random.default_rng(0).uniform([0, 0], [160.1, 75.0], (5000, 2))
+    owners = np.stack([in_bounds(pts, t.inner) for t in tiles])
+    assert (owners.sum(axis=0) >= 1).all()
+    for t in tiles:
+        assert t.inner[2] - t.inner[0] <= 80.0 and t.outer[0] == t.inner[0] - 9.5

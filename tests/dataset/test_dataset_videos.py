@@ -10,7 +10,15 @@ import cv2
 import numpy as np
 
 from tools.dataset.render import Renderer
-from tools.dataset.videos import FlightOptions, flight_cameras, pick_sites, read_sites, render_sample, render_videos, write_sites
+from tools.dataset.videos import (
+    FlightOptions,
+    flight_cameras,
+    pick_sites,
+    read_sites,
+    render_sample,
+    render_videos,
+    write_sites,
+)
 
 TINY = FlightOptions(seconds=1.0, fps=5.0, width=96, height=72)
 
@@ -32,18 +40,18 @@ def test_flight_holds_the_site_at_the_centre(small_scene) -> None:
     cams = flight_cameras(site, FlightOptions(), np.random.default_rng(0), renderer)
     assert len(cams) == 100
     for cam in cams:
-        uv, depth = cam.project(np.array([[site.x, site.y, site.z]]))
+        uv, _ = cam.project(np.array([[site.x, site.y, site.z]]))
         np.testing.assert_allclose(uv[0], [cam.cx, cam.cy], atol=1e-6)
         offset = cam.position - [site.x, site.y, site.z]
         tilt = np.degrees(np.arcsin(offset[2] / np.linalg.norm(offset)))
         assert 44.9 <= tilt <= 90.0
-        assert 4.99 <= np.linalg.norm(offset) <= 20.01 or offset[2] > 0  # raised only to clear terrain
+        assert 4.99 <= np.linalg.norm(offset) <= 20.01
 
 
 def test_render_videos_writes_mp4s_and_manifest(small_scene, tmp_path: Path) -> None:
     sites = pick_sites(small_scene, 1, 1.0, seed=2)
     manifest = render_videos(small_scene, sites, tmp_path, TINY, seed=0)
-    rows = list(csv.DictReader(open(manifest)))
+    rows = list(csv.DictReader(manifest.read_text().splitlines()))
     assert [r["label"] for r in rows] == ["safe", "unsafe"]
     for r in rows:
         cap = cv2.VideoCapture(str(tmp_path / r["video"]))

@@ -265,9 +265,9 @@ def test_numpy_backend_sets_the_blas_thread_count():
     if before is None:
         pytest.skip("numpy is not linked against OpenBLAS here (the wheels are)")
     try:
-        b = open_backend(SMALL, "numpy", threads=1)
-        assert backends.blas_threads() == 1 and b.detail == "numpy emulator (1 BLAS thread)"
-        open_backend(SMALL, "numpy", threads=2)
+        backends.NumpyBackend(SMALL, threads=2)
         assert backends.blas_threads() == 2
+        b = open_backend(SMALL, "numpy", threads=2)  # `threads` is LiteRT's; numpy's BLAS gets 1
+        assert backends.blas_threads() == 1 and b.detail == "numpy emulator (1 BLAS thread)"
     finally:
         backends.blas_threads(before)

@@ -277,3 +277,17 @@ def test_two_class_softmax_table_matches_the_kernel_on_every_pair(beta):
     v = np.arange(-128, 128, dtype=np.int8)
     pairs = np.stack(np.meshgrid(v, v[::-1], indexing="ij"), axis=-1)[None]  # every (x0, x1) once
     np.testing.assert_array_equal(fast.run([pairs])["y"], slow.run([pairs])["y"])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 70), st.sampled_from([(1, 3, 5), (1, 2, 3, 4), (3, 7)]), st.integers(0, 2**32 - 1))
+def test_opencv_and_numpy_lookups_agree(channels, lead, seed):
+    from payload.model.executor import _cv2_lookup, _numpy_lookup
+
+    rng = np.random.default_rng(seed)
+    table = rng.integers(-128, 128, (channels, 256)).astype(np.int8)
+    shape = (*lead, channels)
+    x = rng.integers(-128, 128, shape).astype(np.int8)
+    expected = table[np.arange(channels), x.view(np.uint8)]  # table[c, byte] per element
+    np.testing.assert_array_equal(_numpy_lookup(table)([x])[0], expected)
+    np.testing.assert_array_equal(_cv2_lookup(table, shape)([x])[0], expected)

@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from tflite_builder import TensorSpec, assert_exact, random_q, single_op_model
 
 from payload.model.kernels.quant import mbqm, quantize_multiplier, single_rounding_mbqm, wrap32
+from payload.model.reader import load_model
 
 DTYPES = st.sampled_from(["int8", "uint8"])
 SHAPES = st.tuples(st.just(1), st.integers(1, 16), st.integers(1, 16), st.integers(1, 8))
@@ -71,17 +72,29 @@ def leaky_model(rng, shape, dtype, alpha):
 
 
 @settings(max_examples=40, deadline=None)
-@given(shape=SHAPES, dtype=DTYPES, alpha=st.floats(0.01, 0.99), seed=st.integers(0, 2**32 - 1))
+@given(shape=SHAPES, dtype=DTYPES, alpha=st.floats(-0.99, 0.99), seed=st.integers(0, 2**32 - 1))
 def test_leaky_relu_matches_reference(shape, dtype, alpha, seed):
+    """alpha of either sign: LiteRT 2.3.0 passes a negative alpha multiplier straight to MBQM (spec §3.6)."""
     rng = np.random.default_rng(seed)
     assert_exact(leaky_model(rng, shape, dtype, alpha), [random_q(rng, shape, dtype)])
 
 
-def test_large_leaky_relu():
+def test_large_leaky_relu_contains_ties():
     rng = np.random.default_rng(6)
     shape = (1, 128, 128, 8)
-    ref = assert_exact(leaky_model(rng, shape, "int8", 0.2), [random_q(rng, shape, "int8")])[0]
+    model = leaky_model(rng, shape, "int8", 0.2)
+    x = random_q(rng, shape, "int8")
+    ref = assert_exact(model, [x])[0]
     assert ref.size >= 100_000
+    g = load_model(model)
+    (s_in, zp_in), (s_out, zp_out) = g.tensors[0].quant.scalar, g.tensors[1].quant.scalar
+    m_id = quantize_multiplier(float(np.float32(s_in) / np.float32(s_out)))
+    m_a = quantize_multiplier(float((np.float32(s_in) * np.float32(0.2)) / np.float32(s_out)))
+    d = x.astype(np.int64) - zp_in
+    single = np.where(d >= 0, single_rounding_mbqm(d, *m_id), single_rounding_mbqm(d, *m_a)) + zp_out
+    double = np.where(d >= 0, mbqm(d, *m_id), mbqm(d, *m_a)) + zp_out
+    assert np.array_equal(np.clip(double, -128, 127), ref)
+    assert np.any(np.clip(single, -128, 127) != ref)
 
 
 @settings(max_examples=40, deadline=None)

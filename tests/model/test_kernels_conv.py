@@ -154,7 +154,7 @@ def test_large_conv_exact_and_contains_rounding_ties():
     assert np.any(single != ref), "no rounding ties: the test could not tell the variants apart"
 
 
-def test_large_uint8_depthwise_exact():
+def test_large_uint8_depthwise_exact_with_ties():
     rng = np.random.default_rng(8)
     model = conv_model(
         rng,
@@ -171,8 +171,23 @@ def test_large_uint8_depthwise_exact():
         depthwise=True,
         mult=2,
     )
-    ref = assert_exact(model, [random_q(rng, (1, 64, 64, 16), "uint8")])[0]
+    x = random_q(rng, (1, 64, 64, 16), "uint8")
+    ref = assert_exact(model, [x])[0]
     assert ref.size >= 100_000
+    # independent accumulator: output channel ic*2 + m reads input channel ic (spec §3.2)
+    g = load_model(model)
+    w, b = g.tensors[1], g.tensors[2]
+    (s_in, zp_in), (s_out, zp_out) = g.tensors[0].quant.scalar, g.tensors[3].quant.scalar
+    wq = w.data[0].astype(np.int64) - int(w.quant.zero_point[0])
+    xp = np.full((66, 66, 16), zp_in, np.int64)
+    xp[1:65, 1:65] = x[0]
+    xe = np.repeat(xp - zp_in, 2, axis=2)
+    acc = sum(xe[ky : ky + 64, kx : kx + 64] * wq[ky, kx] for ky in range(3) for kx in range(3))
+    acc = acc + b.data.astype(np.int64)
+    m, sh = quantize_multiplier(float(np.float32(s_in) * w.quant.scale[0]) / float(s_out))
+    lo = max(0, zp_out)  # RELU
+    assert np.array_equal(np.clip(mbqm(acc, m, sh) + zp_out, lo, 255), ref[0])
+    assert np.any(np.clip(single_rounding_mbqm(acc, m, sh) + zp_out, lo, 255) != ref[0])
 
 
 def test_float64_fallback_for_large_weight_sums():

@@ -7,6 +7,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from tflite_builder import TensorSpec, assert_exact, random_q, single_op_model
 
+from payload.model.kernels.quant import mbqm, quantize_multiplier, single_rounding_mbqm
+from payload.model.reader import load_model
+
 DTYPES = st.sampled_from(["int8", "uint8"])
 ACTS = st.sampled_from(["NONE", "RELU", "RELU6"])
 
@@ -52,12 +55,21 @@ def test_mul_matches_reference(shapes, dtype, act, seed):
 
 
 def test_large_add_and_mul():
+    """>= 1e5 outputs each; for MUL the single-rounding variant differs, so ties occur."""
     rng = np.random.default_rng(4)
     shape = (1, 128, 128, 8)
     for op, gain in (("ADD", lambda a, b: a + b), ("MUL", lambda a, b: a * b * 64)):
         model = binary_model(rng, op, shape, shape, "int8", "NONE", gain)
-        ref = assert_exact(model, [random_q(rng, shape, "int8"), random_q(rng, shape, "int8")])[0]
+        x1, x2 = random_q(rng, shape, "int8"), random_q(rng, shape, "int8")
+        ref = assert_exact(model, [x1, x2])[0]
         assert ref.size >= 100_000
+        if op == "MUL":
+            g = load_model(model)
+            (s1, z1), (s2, z2), (so, zo) = (g.tensors[i].quant.scalar for i in range(3))
+            m = quantize_multiplier(float((np.float32(s1) * np.float32(s2)) / np.float32(so)))
+            p = (x1.astype(np.int64) - z1) * (x2.astype(np.int64) - z2)
+            assert np.array_equal(np.clip(mbqm(p, *m) + zo, -128, 127), ref)
+            assert np.any(np.clip(single_rounding_mbqm(p, *m) + zo, -128, 127) != ref)
 
 
 @settings(max_examples=40, deadline=None)

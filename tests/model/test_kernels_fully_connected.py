@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from tflite_builder import TensorSpec, assert_exact, random_q, single_op_model
 
 from payload.model.kernels.quant import mbqm, quantize_multiplier, round_half_away
+from payload.model.reader import load_model
 
 
 def fc_model(rng, *, dtype, batch, i, o, per_channel, act, keep_dims=False, lead=None):
@@ -82,3 +83,19 @@ def test_large_fc_keep_num_dims_uses_double_requantization():
     ).reshape(ref.shape)
     assert np.array_equal(double, ref)
     assert np.any(integer != ref), "integer MBQM matched everywhere: the test cannot tell the paths apart"
+
+
+def test_large_uint8_per_tensor_fc_is_double_not_mbqm():
+    """Legacy uint8 per-tensor FC, >= 1e5 outputs: exact, and integer MBQM differs (REF uses double)."""
+    rng = np.random.default_rng(0)
+    model, x_shape, (s_in, zp_in, w_scale, wq, bias, s_out, zp_out) = fc_model(
+        rng, dtype="uint8", batch=1, i=64, o=64, per_channel=False, act="NONE", keep_dims=True, lead=2048
+    )
+    x = random_q(rng, x_shape, "uint8")
+    ref = assert_exact(model, [x])[0]
+    assert ref.size >= 100_000
+    w_zp = int(load_model(model).tensors[1].quant.zero_point[0])
+    acc = (x.reshape(-1, 64).astype(np.int64) - zp_in) @ (wq - w_zp).T + bias
+    m, s = quantize_multiplier(float(np.float32(s_in) * np.float32(w_scale)) / float(np.float32(s_out)))
+    integer = np.clip(mbqm(acc, m, s) + zp_out, 0, 255).reshape(ref.shape)
+    assert np.any(integer != ref)

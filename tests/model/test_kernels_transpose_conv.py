@@ -8,6 +8,8 @@ from hypothesis import strategies as st
 from tflite_builder import TensorSpec, assert_exact, random_q, single_op_model
 
 from payload.model.kernels.conv import out_size
+from payload.model.kernels.quant import mbqm, quantize_multiplier, single_rounding_mbqm
+from payload.model.reader import load_model
 
 
 def tconv_model(rng, *, dtype, h, w, ci, co, k, s, padding, act, bias):
@@ -79,10 +81,28 @@ def test_transpose_conv_matches_reference(h, w, ci, co, k, s, padding, act, dtyp
 
 
 def test_large_transpose_conv_unet_decoder():
-    """The U-Net decoder shape (k=3, s=2, SAME, int8 per-channel), >= 1e5 outputs."""
+    """The U-Net decoder shape (k=3, s=2, SAME, int8 per-channel), >= 1e5 outputs, with rounding ties."""
     rng = np.random.default_rng(3)
     model = tconv_model(
         rng, dtype="int8", h=64, w=64, ci=16, co=8, k=(3, 3), s=(2, 2), padding="SAME", act="NONE", bias=True
     )
-    ref = assert_exact(model, [random_q(rng, (1, 64, 64, 16), "int8")])[0]
+    x = random_q(rng, (1, 64, 64, 16), "int8")
+    ref = assert_exact(model, [x])[0]
     assert ref.size >= 100_000
+    # independent scatter-and-crop (spec §3.3) in int64, then both rounding variants
+    g = load_model(model)
+    w, b, y = g.tensors[1], g.tensors[3], g.tensors[4]
+    s_in, zp_in = g.tensors[2].quant.scalar
+    s_out, zp_out = y.quant.scalar
+    wq = w.data.astype(np.int64)
+    full = np.zeros((63 * 2 + 3, 63 * 2 + 3, 8), np.int64)
+    xs = x[0].astype(np.int64) - zp_in
+    for ky in range(3):
+        for kx in range(3):
+            full[ky : ky + 127 : 2, kx : kx + 127 : 2] += xs @ wq[:, ky, kx, :].T
+    pad = max(0, (64 - 1) * 2 + 3 - 128) // 2
+    acc = full[pad : pad + 128, pad : pad + 128] + b.data.astype(np.int64)
+    pairs = [quantize_multiplier(float(s_in) * float(ws) / float(s_out)) for ws in w.quant.scale]
+    m, sh = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+    assert np.array_equal(np.clip(mbqm(acc, m, sh) + zp_out, -128, 127), ref[0])
+    assert np.any(np.clip(single_rounding_mbqm(acc, m, sh) + zp_out, -128, 127) != ref[0])

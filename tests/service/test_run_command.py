@@ -106,6 +106,10 @@ def test_run_bad_config_is_one_line_exit_2(tmp_path, capsys):
     assert rc == 2 and "none.tflite" in err
     rc, _, err = _cli(capsys, "run", "--source", "x.mp4", "--set", "perception.e1_threshold=2")
     assert rc == 2 and "perception.e1_threshold" in err
+    for bad in ("mavlink.telemetry_hz=0", "mavlink.heartbeat_hz=-1", "model.max_restarts=0",
+                "mavlink.source_component=300"):
+        rc, _, err = _cli(capsys, "run", "--source", "x.mp4", "--set", bad)
+        assert rc == 2 and bad.split("=")[0] in err, err
 
 
 def test_run_one_line_error_from_the_console_script():

@@ -33,20 +33,46 @@ def _add_scene_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--sigma", type=float, default=2.0, help="Gaussian smoothing of the label, m (0: none)")
     g.add_argument("--label-spacing", type=float, default=0.25, help="spacing of labelled surface points, m")
     g.add_argument("--safe-level", type=float, default=0.5, help="smoothed label above this is safe")
-    g.add_argument("--plain-smoothing", action="store_true",
-                   help="the paper's plain smoothing: may turn thin unsafe objects safe (default keeps them)")  # fmt: skip
+    g.add_argument(
+        "--plain-smoothing",
+        action="store_true",
+        help="the paper's plain smoothing: may turn thin unsafe objects safe (default keeps them)",
+    )
     g = p.add_argument_group("surveys")
-    g.add_argument("--unsafe-class", type=int, action="append", default=None,
-                   help="LAS class forced unsafe; repeat for several (default: 9, water)")  # fmt: skip
-    g.add_argument("--polygons", type=Path, default=None,
-                   help='JSON file {"unsafe": [[[x, y], ...], ...]} of unsafe areas (survey coordinates)')  # fmt: skip
-    g.add_argument("--chunk", type=float, default=80.0, help="slice large surveys into squares of this side, m")
-    g.add_argument("--max-edge", type=float, default=None,
-                   help="drop Delaunay triangles with a longer edge, m (default: 5x the median edge)")  # fmt: skip
-    g.add_argument("--mesh-cell", type=float, default=0.1,
-                   help="point clouds: keep the median-height point per cell of this side before meshing, m")  # fmt: skip
-    g.add_argument("--units-per-metre", type=float, default=None,
-                   help="coordinate units per metre (default: from the LAS GeoKeys, else 1)")  # fmt: skip
+    g.add_argument(
+        "--unsafe-class",
+        type=int,
+        action="append",
+        default=None,
+        help="LAS class forced unsafe; repeat for several (default: 9, water)",
+    )
+    g.add_argument(
+        "--polygons",
+        type=Path,
+        default=None,
+        help='JSON file {"unsafe": [[[x, y], ...], ...]} of unsafe areas (survey coordinates)',
+    )
+    g.add_argument(
+        "--chunk", type=float, default=80.0, help="slice large surveys into squares of this side, m"
+    )
+    g.add_argument(
+        "--max-edge",
+        type=float,
+        default=None,
+        help="drop Delaunay triangles with a longer edge, m (default: 5x the median edge)",
+    )
+    g.add_argument(
+        "--mesh-cell",
+        type=float,
+        default=0.1,
+        help="point clouds: keep the median-height point per cell of this side before meshing, m",
+    )
+    g.add_argument(
+        "--units-per-metre",
+        type=float,
+        default=None,
+        help="coordinate units per metre (default: from the LAS GeoKeys, else 1)",
+    )
     g = p.add_argument_group("procedural terrain (used when no survey is given)")
     g.add_argument("--terrain-size", type=float, default=128.0, help="side of the procedural world, m")
     g.add_argument("--terrain-spacing", type=float, default=0.125, help="height-field grid spacing, m")
@@ -61,16 +87,24 @@ def _add_camera_args(p: argparse.ArgumentParser, width: int, height: int) -> Non
 
 def _options(args: argparse.Namespace) -> tuple[LabelOptions, FeatureOptions, SurveyOptions, TerrainOptions]:
     labels = LabelOptions(
-        verticality_max=args.verticality_max, variation_max=args.variation_max, sigma_m=args.sigma,
-        label_spacing_m=args.label_spacing, safe_level=args.safe_level,
+        verticality_max=args.verticality_max,
+        variation_max=args.variation_max,
+        sigma_m=args.sigma,
+        label_spacing_m=args.label_spacing,
+        safe_level=args.safe_level,
         keep_hard_unsafe=not args.plain_smoothing,
-    )  # fmt: skip
-    features = FeatureOptions(verticality_radius=args.verticality_radius, variation_radius=args.variation_radius)
+    )
+    features = FeatureOptions(
+        verticality_radius=args.verticality_radius, variation_radius=args.variation_radius
+    )
     survey = SurveyOptions(
         unsafe_classes=tuple(args.unsafe_class) if args.unsafe_class is not None else (9,),
-        polygons=args.polygons, chunk_m=args.chunk, max_edge_m=args.max_edge,
-        units_per_metre=args.units_per_metre, mesh_cell_m=args.mesh_cell,
-    )  # fmt: skip
+        polygons=args.polygons,
+        chunk_m=args.chunk,
+        max_edge_m=args.max_edge,
+        units_per_metre=args.units_per_metre,
+        mesh_cell_m=args.mesh_cell,
+    )
     terrain = TerrainOptions(size_m=args.terrain_size, spacing_m=args.terrain_spacing)
     return labels, features, survey, terrain
 
@@ -106,15 +140,24 @@ def cmd_build(args: argparse.Namespace) -> int:
     if args.count < 1:
         raise ValueError("--count must be at least 1")
     cam = CameraOptions(
-        width=args.width, height=args.height, hfov_deg=args.hfov, min_height_m=args.min_height,
-        max_height_m=args.max_height, max_deflection_deg=args.max_deflection,
-    )  # fmt: skip
+        width=args.width,
+        height=args.height,
+        hfov_deg=args.hfov,
+        min_height_m=args.min_height,
+        max_height_m=args.max_height,
+        max_deflection_deg=args.max_deflection,
+    )
     opts = BuildOptions(
-        count=args.count, seed=args.seed, test_fraction=args.test_fraction,
-        representative_fraction=args.representative_fraction, augment=not args.no_augment,
-        safe_level=args.safe_level, camera=cam, photometric=AugmentOptions(),
-    )  # fmt: skip
-    command = shlex.join([PROG, *sys.argv[1:]])
+        count=args.count,
+        seed=args.seed,
+        test_fraction=args.test_fraction,
+        representative_fraction=args.representative_fraction,
+        augment=not args.no_augment,
+        safe_level=args.safe_level,
+        camera=cam,
+        photometric=AugmentOptions(),
+    )
+    command = f"{PROG} {shlex.join(sys.argv[1:])}"
     rows = build(args.out, scene_plan(args, args.count, args.images_per_scene), opts, command, args.workers)
     safe = sum(r["safe_fraction"] for r in rows) / len(rows)
     print(f"wrote {len(rows)} image/mask pairs to {args.out} (mean safe fraction {safe:.2f})")
@@ -131,7 +174,9 @@ def cmd_label(args: argparse.Namespace) -> int:
     parts = list(slices)
     if not parts:
         raise ValueError(f"{args.survey}: not enough points to label")
-    merged = LabelledPoints(*(np.concatenate([getattr(s.points, f) for s in parts]) for f in vars(parts[0].points)))
+    merged = LabelledPoints(
+        *(np.concatenate([getattr(s.points, f) for s in parts]) for f in vars(parts[0].points))
+    )
     merged.save(args.out, slices.origin)
     print(
         f"wrote {len(merged.xyz)} labelled points to {args.out} "
@@ -161,10 +206,16 @@ def cmd_videos(args: argparse.Namespace) -> int:
     else:
         sites = pick_sites(scene, args.count, args.radius, args.seed, args.safe_level)
     flight = FlightOptions(
-        seconds=args.seconds, fps=args.fps, width=args.width, height=args.height, hfov_deg=args.hfov,
-        min_distance_m=args.min_distance, max_distance_m=args.max_distance,
-        min_tilt_deg=args.min_tilt, max_tilt_deg=args.max_tilt,
-    )  # fmt: skip
+        seconds=args.seconds,
+        fps=args.fps,
+        width=args.width,
+        height=args.height,
+        hfov_deg=args.hfov,
+        min_distance_m=args.min_distance,
+        max_distance_m=args.max_distance,
+        min_tilt_deg=args.min_tilt,
+        max_tilt_deg=args.max_tilt,
+    )
     manifest = render_videos(scene, sites, args.out, flight, args.seed, args.safe_level)
     print(f"wrote {len(sites)} videos and {manifest}")
     return 0
@@ -173,10 +224,12 @@ def cmd_videos(args: argparse.Namespace) -> int:
 def cmd_sample(args: argparse.Namespace) -> int:
     from .videos import FlightOptions, render_sample
 
-    labels, features, survey, terrain = _options(args)
+    labels, features, _, terrain = _options(args)
     scene = procedural_scene(args.seed, terrain, labels, features)
-    flight = FlightOptions(seconds=args.seconds, fps=args.fps, width=args.width, height=args.height, hfov_deg=args.hfov)
-    command = shlex.join([PROG, *sys.argv[1:]])
+    flight = FlightOptions(
+        seconds=args.seconds, fps=args.fps, width=args.width, height=args.height, hfov_deg=args.hfov
+    )
+    command = f"{PROG} {shlex.join(sys.argv[1:])}"
     info = render_sample(scene, args.out, flight, args.altitude, args.square, command, args.seed)
     print(f"wrote {args.out} ({info['frames']} frames) and {Path(args.out).with_suffix('.json')}")
     return 0
@@ -195,17 +248,28 @@ def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=_fmt())
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("build", formatter_class=_fmt(),
-                       help="render an image/mask data set (no survey: the procedural terrain)")  # fmt: skip
+    p = sub.add_parser(
+        "build",
+        formatter_class=_fmt(),
+        help="render an image/mask data set (no survey: the procedural terrain)",
+    )
     p.add_argument("surveys", nargs="*", type=Path, metavar="SURVEY", help="LAS/LAZ/PLY/OBJ surveys")
     p.add_argument("--out", type=Path, required=True, help="output folder (images/, masks/, index.csv)")
     p.add_argument("--count", type=int, default=100, help="number of image/mask pairs")
     p.add_argument("--seed", type=int, default=0, help="seed of everything random (same seed: same data set)")
-    p.add_argument("--images-per-scene", type=int, default=250,
-                   help="procedural terrain: a new terrain after this many images")  # fmt: skip
+    p.add_argument(
+        "--images-per-scene",
+        type=int,
+        default=250,
+        help="procedural terrain: a new terrain after this many images",
+    )
     p.add_argument("--test-fraction", type=float, default=0.15, help="share of images in the test split")
-    p.add_argument("--representative-fraction", type=float, default=0.05,
-                   help="share of images in the representative (quantisation calibration) split")  # fmt: skip
+    p.add_argument(
+        "--representative-fraction",
+        type=float,
+        default=0.05,
+        help="share of images in the representative (quantisation calibration) split",
+    )
     p.add_argument("--min-height", type=float, default=5.0, help="camera height above the aimed point, m")
     p.add_argument("--max-height", type=float, default=45.0, help="camera height above the aimed point, m")
     p.add_argument("--max-deflection", type=float, default=45.0, help="largest angle from nadir, degrees")
@@ -217,21 +281,38 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("label", formatter_class=_fmt(), help="write labelled survey points (npz)")
     p.add_argument("survey", type=Path, metavar="SURVEY", help="LAS/LAZ/PLY/OBJ survey")
-    p.add_argument("--out", type=Path, required=True,
-                   help="POINTS.npz with xyz, verticality, surface_variation, override, label (1 = safe)")  # fmt: skip
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="POINTS.npz with xyz, verticality, surface_variation, override, label (1 = safe)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the surface resampling")
     _add_scene_args(p)
     p.set_defaults(func=cmd_label)
 
-    for name, helptext in (("sites", "pick N safe and N unsafe validation sites"),
-                           ("videos", "render validation flights holding a site at the image centre")):  # fmt: skip
+    for name, helptext in (
+        ("sites", "pick N safe and N unsafe validation sites"),
+        ("videos", "render validation flights holding a site at the image centre"),
+    ):
         p = sub.add_parser(name, formatter_class=_fmt(), help=helptext)
-        p.add_argument("surveys", nargs="*", type=Path, metavar="SURVEY",
-                       help="survey (its first chunk); none: the procedural terrain for --seed")  # fmt: skip
-        p.add_argument("--out", type=Path, required=True,
-                       help="sites CSV" if name == "sites" else "folder for the MP4s and manifest.csv")  # fmt: skip
+        p.add_argument(
+            "surveys",
+            nargs="*",
+            type=Path,
+            metavar="SURVEY",
+            help="survey (its first chunk); none: the procedural terrain for --seed",
+        )
+        p.add_argument(
+            "--out",
+            type=Path,
+            required=True,
+            help="sites CSV" if name == "sites" else "folder for the MP4s and manifest.csv",
+        )
         p.add_argument("--count", type=int, default=5, help="number of safe and of unsafe sites (each)")
-        p.add_argument("--radius", type=float, default=1.5, help="site radius, m (the label must hold over it)")
+        p.add_argument(
+            "--radius", type=float, default=1.5, help="site radius, m (the label must hold over it)"
+        )
         p.add_argument("--seed", type=int, default=0, help="seed of the terrain, sites and flights")
         if name == "videos":
             p.add_argument("--sites", type=Path, default=None, help="sites CSV from `sites` (default: pick)")
@@ -245,8 +326,11 @@ def make_parser() -> argparse.ArgumentParser:
         _add_scene_args(p)
         p.set_defaults(func=cmd_sites if name == "sites" else cmd_videos)
 
-    p = sub.add_parser("sample", formatter_class=_fmt(),
-                       help="render the bundled sample flight (payload/data/sample.mp4 + .json)")  # fmt: skip
+    p = sub.add_parser(
+        "sample",
+        formatter_class=_fmt(),
+        help="render the bundled sample flight (payload/data/sample.mp4 + .json)",
+    )
     p.add_argument("--out", type=Path, default=Path("payload/data/sample.mp4"), help="MP4 path")
     p.add_argument("--seed", type=int, default=7, help="procedural terrain seed")
     p.add_argument("--seconds", type=float, default=10.0, help="flight length, s")

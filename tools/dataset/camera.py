@@ -43,11 +43,16 @@ class Camera:
     def as_record(self) -> dict[str, float]:
         """Flat fields for the data-set index: intrinsics, position and rotation (row-major)."""
         rec: dict[str, float] = {
-            "width": self.width, "height": self.height,
-            "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy,
-            "cam_x": float(self.position[0]), "cam_y": float(self.position[1]),
+            "width": self.width,
+            "height": self.height,
+            "fx": self.fx,
+            "fy": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "cam_x": float(self.position[0]),
+            "cam_y": float(self.position[1]),
             "cam_z": float(self.position[2]),
-        }  # fmt: skip
+        }
         for i in range(3):
             for j in range(3):
                 rec[f"r{i}{j}"] = float(self.rotation[i, j])

@@ -39,8 +39,8 @@ class BuildOptions:
 
 def assign_splits(count: int, seed: int, test: float, representative: float) -> list[str]:
     """Exact split sizes (rounded), shuffled by `seed`; representative images are drawn first."""
-    n_rep = int(round(count * representative))
-    n_test = int(round(count * test))
+    n_rep = round(count * representative)
+    n_test = round(count * test)
     if n_rep + n_test > count:
         raise ValueError("test and representative fractions add up to more than the whole data set")
     labels = ["representative"] * n_rep + ["test"] * n_test + ["train"] * (count - n_rep - n_test)
@@ -48,7 +48,9 @@ def assign_splits(count: int, seed: int, test: float, representative: float) -> 
     return [labels[i] for i in order]
 
 
-def sample_camera(renderer: Renderer, scene: LabelledScene, rng: np.random.Generator, opts: CameraOptions) -> tuple[Camera, dict]:
+def sample_camera(
+    renderer: Renderer, scene: LabelledScene, rng: np.random.Generator, opts: CameraOptions
+) -> tuple[Camera, dict]:
     """A random camera aimed at a terrain point inside the scene's aim bounds (retries on misses)."""
     xmin, ymin, xmax, ymax = scene.aim_bounds
     for _ in range(100):
@@ -65,10 +67,14 @@ def sample_camera(renderer: Renderer, scene: LabelledScene, rng: np.random.Gener
         if np.isfinite(below[0]) and below[0] > cam.position[2] - 1.0:
             continue  # inside a tree or hill: draw again
         meta = {
-            "target_x": target[0], "target_y": target[1], "target_z": target[2],
-            "height_m": height, "deflection_deg": float(np.degrees(deflection)),
-            "azimuth_deg": float(np.degrees(azimuth)), "roll_deg": float(np.degrees(roll)),
-        }  # fmt: skip
+            "target_x": target[0],
+            "target_y": target[1],
+            "target_z": target[2],
+            "height_m": height,
+            "deflection_deg": float(np.degrees(deflection)),
+            "azimuth_deg": float(np.degrees(azimuth)),
+            "roll_deg": float(np.degrees(roll)),
+        }
         return cam, meta
     raise ValueError(f"{scene.source}: could not place a camera over the terrain (no surface in aim area)")
 
@@ -86,11 +92,17 @@ def render_pair(
     mask = view.mask(opts.safe_level)
     origin = scene.mesh.origin
     record = {
-        "source": scene.source, **cam.as_record(), **meta,
-        "origin_x": float(origin[0]), "origin_y": float(origin[1]), "origin_z": float(origin[2]),
-        "sun_elevation_deg": light.sun_elevation_deg, "sun_azimuth_deg": light.sun_azimuth_deg,
-        "shadows": int(light.shadows), "safe_fraction": float((mask > 0).mean()),
-    }  # fmt: skip
+        "source": scene.source,
+        **cam.as_record(),
+        **meta,
+        "origin_x": float(origin[0]),
+        "origin_y": float(origin[1]),
+        "origin_z": float(origin[2]),
+        "sun_elevation_deg": light.sun_elevation_deg,
+        "sun_azimuth_deg": light.sun_azimuth_deg,
+        "shadows": int(light.shadows),
+        "safe_fraction": float((mask > 0).mean()),
+    }
     return to_uint8(gray), mask, record
 
 
@@ -109,7 +121,11 @@ def _render_one(index: int) -> dict:
 
 
 def build(
-    out: Path, scenes: Iterable[tuple[LabelledScene, int]], opts: BuildOptions, command: str = "", workers: int = 1
+    out: Path,
+    scenes: Iterable[tuple[LabelledScene, int]],
+    opts: BuildOptions,
+    command: str = "",
+    workers: int = 1,
 ) -> list[dict]:
     """Render `opts.count` pairs over `scenes` ((scene, number of images) pairs) into `out`.
 
@@ -130,7 +146,9 @@ def build(
         if workers > 1 and n > 1:
             # Forked workers share the built scene copy-on-write; results are per-index seeded.
             with mp.get_context("fork").Pool(workers) as pool:
-                results = list(progress(pool.imap(_render_one, ids, chunksize=2), f"render {scene.source}", n))
+                results = list(
+                    progress(pool.imap(_render_one, ids, chunksize=2), f"render {scene.source}", n)
+                )
         else:
             results = [_render_one(i) for i in progress(ids, f"render {scene.source}", n)]
         _JOB = None
@@ -161,10 +179,14 @@ def _write_index(out: Path, rows: list[dict]) -> None:
 def _write_meta(out: Path, rows: list[dict], opts: BuildOptions, command: str) -> None:
     counts = {s: sum(r["split"] == s for r in rows) for s in SPLITS}
     meta = {
-        "count": len(rows), "splits": counts, "sources": sorted({r["source"] for r in rows}),
-        "mask_values": {"safe": 255, "unsafe": 0}, "image": "8-bit gray PNG",
-        "options": asdict(opts), "command": command,
-    }  # fmt: skip
+        "count": len(rows),
+        "splits": counts,
+        "sources": sorted({r["source"] for r in rows}),
+        "mask_values": {"safe": 255, "unsafe": 0},
+        "image": "8-bit gray PNG",
+        "options": asdict(opts),
+        "command": command,
+    }
     (out / "dataset.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
 
 

@@ -3,9 +3,10 @@
 A point is unsafe where verticality > 0.01, surface variation > 0.002, or a manual override applies
 (a point class such as LAS class 9 water, or a polygon). The binary label is rasterised on a 2.5D
 grid (any unsafe point makes its cell unsafe; cells farther than `coverage_m` from every point are
-outside the survey and unsafe, and so is a margin of `edge_margin_m` inside its edge), Gaussian-smoothed (sigma 2 m), and sampled at the mesh vertices: the
-label mesh's grey level. A rendered pixel is safe where that level is above `safe_level` (the paper
-thresholds the rendered label at 128/255). Unlike plain smoothing, a cell unsafe before smoothing
+outside the survey and unsafe, and so is a margin of `edge_margin_m` inside its edge),
+Gaussian-smoothed (sigma 2 m), and sampled at the mesh vertices: the label mesh's grey level.
+A rendered pixel is safe where that level is above `safe_level` (the paper thresholds the rendered
+label at 128/255). Unlike plain smoothing, a cell unsafe before smoothing
 stays unsafe (see smooth_label_grid).
 """
 

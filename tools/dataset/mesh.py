@@ -78,14 +78,20 @@ def box_mesh(center: np.ndarray, size: np.ndarray, yaw: float = 0.0) -> tuple[np
     verts = corners @ rot.T + np.asarray(center, dtype=float)
     faces = np.array(
         [
-            [0, 2, 1], [1, 2, 3],  # bottom
-            [4, 5, 6], [5, 7, 6],  # top
-            [0, 1, 4], [1, 5, 4],  # -y
-            [2, 6, 3], [3, 6, 7],  # +y
-            [0, 4, 2], [2, 4, 6],  # -x
-            [1, 3, 5], [3, 7, 5],  # +x
+            [0, 2, 1],
+            [1, 2, 3],  # bottom
+            [4, 5, 6],
+            [5, 7, 6],  # top
+            [0, 1, 4],
+            [1, 5, 4],  # -y
+            [2, 6, 3],
+            [3, 6, 7],  # +y
+            [0, 4, 2],
+            [2, 4, 6],  # -x
+            [1, 3, 5],
+            [3, 7, 5],  # +x
         ]
-    )  # fmt: skip
+    )
     return verts, faces
 
 
@@ -139,14 +145,17 @@ class Chunk:
 
 
 def chunks(bounds: tuple[float, float, float, float], size: float, margin: float) -> Iterator[Chunk]:
-    """Tile `bounds` (xmin, ymin, xmax, ymax) into squares of `size` metres with `margin` overlap."""
+    """Tile `bounds` (xmin, ymin, xmax, ymax) into equal tiles of at most `size` metres a side, each
+    with `margin` of overlap (no sliver tiles at the far edge)."""
     xmin, ymin, xmax, ymax = bounds
     nx = max(1, int(np.ceil((xmax - xmin) / size)))
     ny = max(1, int(np.ceil((ymax - ymin) / size)))
+    sx, sy = (xmax - xmin) / nx, (ymax - ymin) / ny
     for j in range(ny):
         for i in range(nx):
-            x0, y0 = xmin + i * size, ymin + j * size
-            x1, y1 = min(x0 + size, xmax), min(y0 + size, ymax)
+            x0, y0 = xmin + i * sx, ymin + j * sy
+            x1 = xmax if i == nx - 1 else x0 + sx
+            y1 = ymax if j == ny - 1 else y0 + sy
             yield Chunk((x0, y0, x1, y1), (x0 - margin, y0 - margin, x1 + margin, y1 + margin))
 
 

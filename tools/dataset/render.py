@@ -68,6 +68,7 @@ class Renderer:
         rng = np.random.default_rng(texture_seed)
         self._textures = [_tile_texture(rng, 256) for _ in TEXTURE_TILE_M]
         self._rays: dict[tuple, np.ndarray] = {}
+        self._top = float(mesh.vertices[:, 2].max()) + 100.0
         # embree builds its BVH on the first query: do it now, before any fork to worker processes.
         self.cast(np.zeros((1, 3)), np.array([[0.0, 0.0, -1.0]]))
 
@@ -82,22 +83,24 @@ class Renderer:
     def cast(self, origins: np.ndarray, dirs: np.ndarray) -> dict[str, np.ndarray]:
         """First hits: primID (-1 for a miss), barycentric u, v and distance tfar."""
         return self._scene.run(
-            np.ascontiguousarray(origins, dtype=np.float32), np.ascontiguousarray(dirs, dtype=np.float32),
+            np.ascontiguousarray(origins, dtype=np.float32),
+            np.ascontiguousarray(dirs, dtype=np.float32),
             output=1,
-        )  # fmt: skip
+        )
 
     def occluded(self, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
         """True where a ray hits anything."""
         res = self._scene.run(
-            np.ascontiguousarray(origins, dtype=np.float32), np.ascontiguousarray(dirs, dtype=np.float32),
+            np.ascontiguousarray(origins, dtype=np.float32),
+            np.ascontiguousarray(dirs, dtype=np.float32),
             query="OCCLUDED",
-        )  # fmt: skip
+        )
         return np.asarray(res) != -1
 
     def surface_at(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Topmost surface height (NaN where outside) and smoothed label at points (x, y)."""
         xy = np.atleast_2d(np.asarray(xy, dtype=float))
-        top = float(self.mesh.vertices[:, 2].max()) + 100.0
+        top = self._top
         origins = np.column_stack([xy, np.full(len(xy), top)])
         dirs = np.tile([0.0, 0.0, -1.0], (len(xy), 1))
         hits = self.cast(origins, dirs)
@@ -154,9 +157,14 @@ class Renderer:
         return 1.0 + amp * detail * 0.5
 
     def _visibility(
-        self, points: np.ndarray, normals: np.ndarray, sun: np.ndarray, hit: np.ndarray,
-        shape: tuple[int, int], stride: int,
-    ) -> np.ndarray:  # fmt: skip
+        self,
+        points: np.ndarray,
+        normals: np.ndarray,
+        sun: np.ndarray,
+        hit: np.ndarray,
+        shape: tuple[int, int],
+        stride: int,
+    ) -> np.ndarray:
         """Sun visibility per pixel from a strided grid of shadow rays, bilinearly upsampled."""
         h, w = shape
         sub = np.zeros((h, w), dtype=bool)

@@ -40,7 +40,9 @@ def load_survey(path: Path, units_per_metre: float | None = None) -> PointCloud:
     elif suffix in MESH_SUFFIXES:
         cloud, detected = _load_trimesh(path), 1.0
     else:
-        raise ValueError(f"{path}: unsupported survey format (use {', '.join(POINT_SUFFIXES + MESH_SUFFIXES)})")
+        raise ValueError(
+            f"{path}: unsupported survey format (use {', '.join(POINT_SUFFIXES + MESH_SUFFIXES)})"
+        )
     metres_per_unit = 1.0 / units_per_metre if units_per_metre else detected
     cloud.xyz = cloud.xyz * metres_per_unit
     if len(cloud.xyz) < 3:
@@ -54,7 +56,9 @@ def _load_las(path: Path) -> tuple[PointCloud, float]:
     try:
         las = laspy.read(path)
     except Exception as exc:  # laspy raises many types for corrupt or LAZ-without-backend files
-        raise ValueError(f"{path}: cannot read LAS/LAZ ({exc}); LAZ needs `pip install laspy[lazrs]`") from exc
+        raise ValueError(
+            f"{path}: cannot read LAS/LAZ ({exc}); LAZ needs `pip install laspy[lazrs]`"
+        ) from exc
     xyz = np.column_stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)]).astype(np.float64)
     names = set(las.point_format.dimension_names)
     rgb = None

@@ -204,7 +204,7 @@ def _vegetation(w: _World, cx: float, cy: float, r: float, row: bool) -> None:
         else:
             x, y = cx + rng.uniform(-r, r) * 0.8, cy + rng.uniform(-r, r) * 0.8
             tall, s = rng.uniform(0.5, 1.5), rng.uniform(0.4, 1.0)
-        bump = tall * np.exp(-(((w.x - x) ** 2 + (w.y - y) ** 2) / (2 * s * s)) ** 2)
+        bump = tall * np.exp(-((((w.x - x) ** 2 + (w.y - y) ** 2) / (2 * s * s)) ** 2))
         canopy_h = np.maximum(canopy_h, np.where(bump > 0.1 * tall, bump, 0.0))
     canopy = canopy_h > 0
     w.h += canopy_h * (1 + 0.15 * rough)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .augment import to_uint8
 from .camera import Camera, intrinsics, look_at
@@ -50,6 +51,7 @@ class FlightOptions:
     max_distance_m: float = 20.0
     min_tilt_deg: float = 45.0  # below the horizon
     max_tilt_deg: float = 90.0  # straight down
+    blur_px: float = 0.7  # lens/compression softness (also keeps the MP4 small)
 
     @property
     def frames(self) -> int:
@@ -76,7 +78,9 @@ def pick_sites(
     rng = np.random.default_rng([seed, 3])
     xmin, ymin, xmax, ymax = scene.aim_bounds
     n = 4000
-    centres = np.stack([rng.uniform(xmin + radius, xmax - radius, n), rng.uniform(ymin + radius, ymax - radius, n)], 1)
+    centres = np.stack(
+        [rng.uniform(xmin + radius, xmax - radius, n), rng.uniform(ymin + radius, ymax - radius, n)], 1
+    )
     offsets = _disc_offsets(radius)
     pts = (centres[:, None, :] + offsets[None]).reshape(-1, 2)
     z, safety = renderer.surface_at(pts)
@@ -85,7 +89,10 @@ def pick_sites(
     safe_frac = (safety > safe_level).mean(axis=1)
     kinds = _kinds(scene, centres)
     chosen: list[Site] = []
-    for label, cond in (("safe", ok & (safe_frac == 1.0)), ("unsafe", ok & (safe_frac <= 0.2) & (safety[:, 0] <= safe_level))):
+    for label, cond in (
+        ("safe", ok & (safe_frac == 1.0)),
+        ("unsafe", ok & (safe_frac <= 0.2) & (safety[:, 0] <= safe_level)),
+    ):
         idx = np.flatnonzero(cond)
         picked: list[int] = []
         by_kind: dict[str, list[int]] = {}
@@ -96,17 +103,30 @@ def pick_sites(
             for q in queues:
                 while q:
                     i = q.pop(0)
-                    if all(np.hypot(*(centres[i] - centres[j])) > 4 * radius for j in picked + [s_i for s_i in _ids(chosen, centres)]):
+                    if all(
+                        np.hypot(*(centres[i] - centres[j])) > 4 * radius
+                        for j in picked + [s_i for s_i in _ids(chosen, centres)]
+                    ):
                         picked.append(i)
                         break
                 if len(picked) == count:
                     break
         if len(picked) < count:
-            raise ValueError(f"found only {len(picked)} {label} sites of radius {radius} m; lower --count or --radius")
+            raise ValueError(
+                f"found only {len(picked)} {label} sites of radius {radius} m; lower --count or --radius"
+            )
         for i in picked:
             chosen.append(
-                Site(f"{label}_{len(chosen):03d}", float(centres[i, 0]), float(centres[i, 1]), float(z[i, 0]),
-                     label, radius, float(safe_frac[i]), kinds[i])  # fmt: skip
+                Site(
+                    f"{label}_{len(chosen):03d}",
+                    float(centres[i, 0]),
+                    float(centres[i, 1]),
+                    float(z[i, 0]),
+                    label,
+                    radius,
+                    float(safe_frac[i]),
+                    kinds[i],
+                )
             )
     return chosen
 
@@ -116,14 +136,13 @@ def _ids(sites: list[Site], centres: np.ndarray) -> list[int]:
     return [int(np.argmin(np.hypot(centres[:, 0] - s.x, centres[:, 1] - s.y))) for s in sites]
 
 
-def _kinds(scene: LabelledScene, xy: np.ndarray) -> list[str]:
+def _kinds(scene: LabelledScene, xy: np.ndarray, tree: cKDTree | None = None) -> list[str]:
     """Material of the nearest mesh vertex (procedural scenes), else 'survey'."""
     mat = scene.mesh.material
     if (mat < 0).all():
         return ["survey"] * len(xy)
-    from scipy.spatial import cKDTree
-
-    _, nearest = cKDTree(scene.mesh.vertices[:, :2]).query(xy)
+    tree = tree or cKDTree(scene.mesh.vertices[:, :2])
+    _, nearest = tree.query(xy)
     return [MATERIAL_NAMES[m] if m >= 0 else "survey" for m in mat[nearest]]
 
 
@@ -143,15 +162,25 @@ def read_sites(path: Path) -> list[Site]:
         with open(path, newline="") as fh:
             rows = list(csv.DictReader(fh))
         return [
-            Site(r["name"], float(r["x"]), float(r["y"]), float(r["z"]), r["label"], float(r["radius"]),
-                 float(r["safe_fraction"]), r["kind"])  # fmt: skip
+            Site(
+                r["name"],
+                float(r["x"]),
+                float(r["y"]),
+                float(r["z"]),
+                r["label"],
+                float(r["radius"]),
+                float(r["safe_fraction"]),
+                r["kind"],
+            )
             for r in rows
         ]
     except (KeyError, ValueError) as exc:
         raise ValueError(f"{path}: not a sites CSV from `sites` ({exc})") from exc
 
 
-def flight_cameras(site: Site, opts: FlightOptions, rng: np.random.Generator, renderer: Renderer) -> list[Camera]:
+def flight_cameras(
+    site: Site, opts: FlightOptions, rng: np.random.Generator, renderer: Renderer
+) -> list[Camera]:
     """Cameras that keep the site at the image centre while distance, tilt and azimuth drift."""
     d0, d1 = rng.uniform(opts.min_distance_m, opts.max_distance_m, 2)
     t0, t1 = np.radians(rng.uniform(opts.min_tilt_deg, opts.max_tilt_deg, 2))
@@ -171,8 +200,9 @@ def flight_cameras(site: Site, opts: FlightOptions, rng: np.random.Generator, re
     return cams
 
 
-def _bgr(view_color: np.ndarray) -> np.ndarray:
-    return cv2.cvtColor(to_uint8(view_color), cv2.COLOR_RGB2BGR)
+def _bgr(view_color: np.ndarray, blur_px: float) -> np.ndarray:
+    img = cv2.cvtColor(to_uint8(view_color), cv2.COLOR_RGB2BGR)
+    return cv2.GaussianBlur(img, (0, 0), blur_px) if blur_px > 0 else img
 
 
 def _writer(path: Path, opts: FlightOptions) -> cv2.VideoWriter:
@@ -183,7 +213,12 @@ def _writer(path: Path, opts: FlightOptions) -> cv2.VideoWriter:
 
 
 def render_videos(
-    scene: LabelledScene, sites: list[Site], out: Path, opts: FlightOptions, seed: int, safe_level: float = 0.5
+    scene: LabelledScene,
+    sites: list[Site],
+    out: Path,
+    opts: FlightOptions,
+    seed: int,
+    safe_level: float = 0.5,
 ) -> Path:
     """Render one MP4 per site plus `manifest.csv` (video,label,square) and `sites.csv`.
 
@@ -202,7 +237,7 @@ def render_videos(
         writer = _writer(out / name, opts)
         far = max(float(np.linalg.norm(c.position - [site.x, site.y, site.z])) for c in cams)
         for cam in cams:
-            writer.write(_bgr(renderer.render(cam, light).color))
+            writer.write(_bgr(renderer.render(cam, light).color, opts.blur_px))
         writer.release()
         square = max(4, int(2 * site.radius * cams[0].fx / far))
         rows.append({"video": name, "label": site.label, "square": square})
@@ -216,7 +251,13 @@ def render_videos(
 
 
 def render_sample(
-    scene: LabelledScene, out: Path, opts: FlightOptions, altitude: float, square: int, command: str, seed: int
+    scene: LabelledScene,
+    out: Path,
+    opts: FlightOptions,
+    altitude: float,
+    square: int,
+    command: str,
+    seed: int,
 ) -> dict:
     """A forward flight at `altitude` over a line chosen so that both safe and unsafe ground pass
     through the image centre; writes the MP4 and a JSON with intrinsics and per-frame truth."""
@@ -228,6 +269,7 @@ def render_sample(
     length = speed * opts.seconds
     xmin, ymin, xmax, ymax = scene.aim_bounds
     best, best_score = None, -1.0
+    tree = cKDTree(scene.mesh.vertices[:, :2])
     for _ in range(400):
         start = rng.uniform([xmin + 15, ymin + 15], [xmax - 15, ymax - 15])
         heading = rng.uniform(0, 2 * np.pi)
@@ -235,8 +277,10 @@ def render_sample(
         if not ((line >= [xmin, ymin]) & (line <= [xmax, ymax])).all():
             continue
         _, safety = renderer.surface_at(line)
-        unsafe = float((safety <= 0.5).mean())
-        score = min(unsafe, 1.0 - unsafe)  # best: half safe, half unsafe
+        bad = safety <= 0.5
+        unsafe = float(bad.mean())
+        kinds = len(set(np.array(_kinds(scene, line, tree), dtype=object)[bad]))
+        score = min(unsafe, 1.0 - unsafe) + 0.1 * kinds  # balanced, and several kinds of obstacle
         if score > best_score:
             best, best_score = (start, heading), score
     if best is None:
@@ -254,17 +298,29 @@ def render_sample(
         pos = target - fwd * altitude / np.tan(tilt) + np.array([0, 0, altitude])
         cam = Camera(opts.width, opts.height, fx, fy, cx, cy, pos, look_at(pos, target))
         view = renderer.render(cam, light)
-        writer.write(_bgr(view.color))
+        writer.write(_bgr(view.color, opts.blur_px))
         m = view.mask() > 0
         r0, c0 = opts.height // 2 - square // 2, opts.width // 2 - square // 2
         truth.append(round(float(m[r0 : r0 + square, c0 : c0 + square].mean()), 4))
     writer.release()
     info = {
-        "video": out.name, "width": opts.width, "height": opts.height, "fps": opts.fps, "frames": opts.frames,
-        "fx": fx, "fy": fy, "cx": cx, "cy": cy, "hfov_deg": opts.hfov_deg,
-        "altitude_m": altitude, "tilt_deg": 70.0, "speed_mps": speed, "source": scene.source,
-        "truth_square_px": square, "central_square_safe_fraction": truth,
+        "video": out.name,
+        "width": opts.width,
+        "height": opts.height,
+        "fps": opts.fps,
+        "frames": opts.frames,
+        "fx": fx,
+        "fy": fy,
+        "cx": cx,
+        "cy": cy,
+        "hfov_deg": opts.hfov_deg,
+        "altitude_m": altitude,
+        "tilt_deg": 70.0,
+        "speed_mps": speed,
+        "source": scene.source,
+        "truth_square_px": square,
+        "central_square_safe_fraction": truth,
         "made_with": command,
-    }  # fmt: skip
+    }
     out.with_suffix(".json").write_text(json.dumps(info, indent=2) + "\n")
     return info

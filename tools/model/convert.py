@@ -109,7 +109,7 @@ def convert(
         "architecture": training.get("architecture"),
         "training": training.get("training"),
         "training_data": training.get("data"),
-        "metrics": {"keras": training.get("metrics")},
+        "metrics": dict(training.get("metrics") or {}),
         "converted_at": [height, width],
         "trained_at": training.get("crop"),
         "representative": (
@@ -170,7 +170,10 @@ def convert(
     except Exception as exc:  # same: payload.model.reader/edgetpu belong to the runtime
         checks["edgetpu"] = {"error": f"{type(exc).__name__}: {exc}"}
     extra["checks"] = checks
-    extra["metrics"]["int8_test_pixel_accuracy"] = checks.get("test_split", {}).get("int8_accuracy")
+    split = checks.get("test_split", {})
+    extra["metrics"]["int8_test_pixel_accuracy"] = split.get("int8_accuracy")
+    extra["metrics"]["float_test_pixel_accuracy"] = split.get("float_accuracy")
+    extra["metrics"]["int8_scored_on"] = f"{split.get('images', 0)} whole test images at {height}x{width}"
     meta = dataclasses.replace(meta, extra=extra)
     write_model(out_path, flatbuffer, meta)
     return extra

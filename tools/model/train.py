@@ -45,6 +45,7 @@ class TrainConfig:
     steps_per_epoch: int | None = None
     max_minutes: float | None = None
     test_images: int | None = None
+    init_from: str | None = None
 
 
 def _decode(tf: Any, path: Any) -> Any:
@@ -220,6 +221,9 @@ def train_run(
     else:
         train_spec = UNetSpec(**{**asdict(spec), "height": cfg.crop, "width": cfg.crop, "batch_size": None})
         model = build_unet(train_spec, seed=seed)
+        if cfg.init_from:  # warm start: same architecture, weights of an earlier model
+            model.set_weights(keras.models.load_model(cfg.init_from, compile=False).get_weights())
+            print(f"{run_dir.name}: initial weights from {cfg.init_from}", flush=True)
         loss = "categorical_crossentropy" if spec.head == "softmax" else "binary_crossentropy"
         metric = "categorical_accuracy" if spec.head == "softmax" else "binary_accuracy"
         model.compile(
@@ -346,6 +350,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=d.seed, help="run i uses seed + i")
     p.add_argument("--steps-per-epoch", type=int, help="batches per epoch (default: one pass over train)")
     p.add_argument("--max-minutes", type=float, help="stop after the epoch that passes this wall time")
+    p.add_argument("--init-from", help="start from this .keras model's weights (same architecture)")
     p.add_argument("--test-images", type=int, help="score N test images (evenly spread) each epoch")
 
 
@@ -374,6 +379,7 @@ def main(args: argparse.Namespace) -> int:
         args.steps_per_epoch,
         args.max_minutes,
         args.test_images,
+        args.init_from,
     )
     try:
         record = train(spec, cfg, args.data, args.out, command_line("python -m tools.model train", args.argv))

@@ -282,14 +282,21 @@ def transpose_conv(
     xp = _padded(x, zp_in, zp_in, jh - 1, jw - 1, mh + jh - 1, mw + jw - 1, w_phase.dtype)
     k = w_phase.shape[0]
     out = np.empty((n, oh, ow, o), dtype=requant.dtype)
+    rows = max(1, min(mh, BLOCK_ELEMENTS // max(1, mw * k), ACC_BLOCK // max(1, mw * sh * sw * o)))
     for b in range(n):
         xb = xp[b]
         s0, s1, s2 = xb.strides
         view = as_strided(xb, shape=(mh, mw, jh, jw, ch), strides=(s0, s1, s0, s1, s2))
-        blocks = (view.reshape(-1, k) @ w_phase).reshape(mh, mw, sh, sw, o)
-        full = blocks.transpose(0, 2, 1, 3, 4).reshape(mh * sh, mw * sw, o)
-        acc = full[pad[0] : pad[0] + oh, pad[1] : pad[1] + ow].reshape(-1, o)
-        out[b] = requant.with_bias(acc, bias).reshape(oh, ow, o)
+        for m0 in range(0, mh, rows):
+            m1 = min(mh, m0 + rows)
+            # full-map rows [m0*sh, m1*sh) intersected with the crop [pad0, pad0 + oh)
+            u0, u1 = max(m0 * sh, pad[0]), min(m1 * sh, pad[0] + oh)
+            if u0 >= u1:
+                continue
+            blocks = (view[m0:m1].reshape(-1, k) @ w_phase).reshape(m1 - m0, mw, sh, sw, o)
+            full = blocks.transpose(0, 2, 1, 3, 4).reshape((m1 - m0) * sh, mw * sw, o)
+            acc = full[u0 - m0 * sh : u1 - m0 * sh, pad[1] : pad[1] + ow].reshape(-1, o)
+            out[b, u0 - pad[0] : u1 - pad[0]] = requant.with_bias(acc, bias).reshape(u1 - u0, ow, o)
     return out
 
 
