@@ -5,6 +5,7 @@ survey's peak memory)."""
 from __future__ import annotations
 
 import argparse
+import multiprocessing as mp
 import statistics
 import sys
 import tempfile
@@ -17,7 +18,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tools.dataset.dataset import BuildOptions, build, render_pair
+from tools.dataset import dataset as building
+from tools.dataset.dataset import BuildOptions, render_pair
 from tools.dataset.features import FeatureOptions, compute_features, neighbour_spacing, sample_surface
 from tools.dataset.labels import LabelOptions
 from tools.dataset.mesh import grid_faces
@@ -55,10 +57,15 @@ def bench_render(pairs: int) -> None:
         f"{med_c * 1e3:.0f} ms CPU -> {1 / med_w:.1f} pairs/s wall, {1 / med_c:.1f} pairs/s per core"
     )
     with tempfile.TemporaryDirectory() as tmp:
-        _, wall, _ = timed(lambda: build(Path(tmp), [(scene, pairs)], BuildOptions(count=pairs), workers=2))
-    print(
-        f"build() with 2 worker processes, {pairs} pairs on the warm scene: {pairs / wall:.1f} pairs/s wall"
-    )
+        out = Path(tmp)
+        (out / "images").mkdir()
+        (out / "masks").mkdir()
+        building._JOB = (renderer, scene, opts, out)  # what build() does per scene, minus the embree build
+        with mp.get_context("fork").Pool(2) as pool:
+            pool.map(building._render_one, range(4))  # warm the workers
+            _, wall, _ = timed(lambda: pool.map(building._render_one, range(pairs), chunksize=2))
+        building._JOB = None
+    print(f"2 worker processes (build --workers 2), {pairs} pairs to PNG: {pairs / wall:.1f} pairs/s wall")
 
 
 def rough_terrain(side: float, spacing: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

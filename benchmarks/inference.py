@@ -74,6 +74,7 @@ def worker(config: str, model: Path, repeats: int, warmup: int, profile: bool) -
         "load_ms": load_ms,
         "times_ms": times,
         "median_ms": statistics.median(times),
+        "best_ms": min(times),
         "peak_rss_mb": peak_kb / 1024,
         "per_op_ms": per_op,
     }
@@ -103,6 +104,7 @@ def merge(old: dict | None, new: dict) -> dict:
     return old | {
         "times_ms": times,
         "median_ms": statistics.median(times),
+        "best_ms": min(times),
         "peak_rss_mb": max(old["peak_rss_mb"], new["peak_rss_mb"]),
         "per_op_ms": per_op,
     }
@@ -126,17 +128,19 @@ def markdown(results: dict[str, dict], model: Path, repeats: int) -> str:
     lines = [
         f"Model `{model.name}`, median of {frames} timed frames per backend, fresh processes.",
         "",
-        "| backend | median ms/frame | peak RSS (MB) | faster numpy / this |",
-        "|---|---:|---:|---:|",
+        "| backend | median ms/frame | best ms/frame | peak RSS (MB) | faster numpy / this (medians) |",
+        "|---|---:|---:|---:|---:|",
     ]
     rs = ratios(results)
     for name, r in results.items():
         label = CONFIGS[name][0]
         if "error" in r:
-            lines.append(f"| {label} | failed: {r['error']} | | |")
+            lines.append(f"| {label} | failed: {r['error']} | | | |")
             continue
         ratio = f"{rs[f'numpy/{name}']:.2f}" if f"numpy/{name}" in rs else ""
-        lines.append(f"| {label} | {r['median_ms']:.1f} | {r['peak_rss_mb']:.0f} | {ratio} |")
+        lines.append(
+            f"| {label} | {r['median_ms']:.1f} | {r['best_ms']:.1f} | {r['peak_rss_mb']:.0f} | {ratio} |"
+        )
     return "\n".join(lines)
 
 
@@ -145,11 +149,11 @@ def text(results: dict[str, dict], model: Path, repeats: int) -> str:
     lines = [f"model {model} (median of {frames} frames per backend)"]
     for name, r in results.items():
         if "error" in r:
-            lines.append(f"  {CONFIGS[name][0]:28s} FAILED: {r['error']}")
+            lines.append(f"  {CONFIGS[name][0]:31s} FAILED: {r['error']}")
             continue
         lines.append(
-            f"  {CONFIGS[name][0]:28s} {r['median_ms']:9.1f} ms/frame   peak RSS {r['peak_rss_mb']:6.0f} MB"
-            f"   (load {r['load_ms']:.0f} ms)"
+            f"  {CONFIGS[name][0]:31s} {r['median_ms']:9.1f} ms/frame (best {r['best_ms']:.1f})"
+            f"   peak RSS {r['peak_rss_mb']:5.0f} MB   (load {r['load_ms']:.0f} ms)"
         )
     for key, value in ratios(results).items():
         lines.append(f"  ratio {key}: {value:.2f}")

@@ -13,7 +13,7 @@ from tools.dataset.camera import CameraOptions, camera_from_target
 from tools.dataset.features import FeatureOptions
 from tools.dataset.labels import LabelOptions
 from tools.dataset.render import Lighting, Renderer
-from tools.dataset.scene import LabelledScene, SurveyOptions, SurveySlices, median_per_cell
+from tools.dataset.scene import LabelledScene, SurveyOptions, SurveySlices, auto_mesh_cell, point_per_cell
 from tools.dataset.survey import US_SURVEY_FOOT, load_survey
 
 SHARED = Path(__file__).resolve().parents[2] / "../shared"
@@ -92,7 +92,7 @@ def test_sparse_crop_survey_end_to_end() -> None:
     # Cheaper settings for this sparse forest (a spiky canopy surface has 10x its footprint area).
     slices = SurveySlices(
         CROP,
-        SurveyOptions(mesh_cell_m=1.0),
+        SurveyOptions(mesh_height="top"),
         LabelOptions(label_spacing_m=0.5),
         FeatureOptions(points_per_radius=2.0),
         seed=0,
@@ -131,9 +131,20 @@ def test_ply_and_obj_meshes_load_with_their_faces(tmp_path: Path) -> None:
             np.testing.assert_allclose(scene.mesh.colors[0], [200 / 255, 100 / 255, 50 / 255], atol=1e-6)
 
 
-def test_median_per_cell_keeps_the_median_point() -> None:
+def test_point_per_cell_keeps_the_median_or_top_point() -> None:
     xyz = np.array([[0.01, 0.01, 5.0], [0.02, 0.03, 1.0], [0.05, 0.02, 3.0], [0.5, 0.5, 9.0]])
-    np.testing.assert_array_equal(median_per_cell(xyz, 0.1), [2, 3])
+    np.testing.assert_array_equal(point_per_cell(xyz, 0.1), [2, 3])
+    np.testing.assert_array_equal(point_per_cell(xyz, 0.1, "top"), [0, 3])
+    with pytest.raises(ValueError):
+        point_per_cell(xyz, 0.1, "mean")
+
+
+def test_auto_mesh_cell_follows_point_density() -> None:
+    rng = np.random.default_rng(0)
+    sparse = np.column_stack([rng.uniform(0, 50, (2, 15000)).T, np.zeros(15000)])  # 6 pts/m^2
+    dense = np.column_stack([rng.uniform(0, 10, (2, 40000)).T, np.zeros(40000)])  # 400 pts/m^2
+    np.testing.assert_allclose(auto_mesh_cell(sparse), 1.5 / np.sqrt(6.0), rtol=0.05)
+    assert auto_mesh_cell(dense) == 0.1
 
 
 def test_bad_survey_paths_fail_clearly(tmp_path: Path) -> None:

@@ -64,8 +64,15 @@ def _add_scene_args(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--mesh-cell",
         type=float,
-        default=0.1,
-        help="point clouds: keep the median-height point per cell of this side before meshing, m",
+        default=None,
+        help="point clouds: keep one point per cell of this side before meshing, m "
+        "(default: 1.5/sqrt(point density), at least 0.1)",
+    )
+    g.add_argument(
+        "--mesh-height",
+        choices=("median", "top"),
+        default="median",
+        help="which point of each cell: median (denoises ground) or top (canopy envelope)",
     )
     g.add_argument(
         "--units-per-metre",
@@ -104,6 +111,7 @@ def _options(args: argparse.Namespace) -> tuple[LabelOptions, FeatureOptions, Su
         max_edge_m=args.max_edge,
         units_per_metre=args.units_per_metre,
         mesh_cell_m=args.mesh_cell,
+        mesh_height=args.mesh_height,
     )
     terrain = TerrainOptions(size_m=args.terrain_size, spacing_m=args.terrain_spacing)
     return labels, features, survey, terrain

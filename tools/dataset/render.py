@@ -64,6 +64,7 @@ class Renderer:
         TriangleMesh(self._scene, mesh.vertices[mesh.faces].astype(np.float32))
         self._normals = mesh.face_normals().astype(np.float32)
         self._colors = mesh.colors.astype(np.float32)
+        self._faces = mesh.faces.astype(np.int32)
         self._safety = mesh.safety.astype(np.float32)
         rng = np.random.default_rng(texture_seed)
         self._textures = [_tile_texture(rng, 256) for _ in TEXTURE_TILE_M]
@@ -78,7 +79,7 @@ class Renderer:
         if key not in self._rays:
             frame = Camera(*key, position=np.zeros(3), rotation=np.eye(3))
             self._rays = {key: frame.pixel_rays()}
-        return self._rays[key] @ camera.rotation.T.astype(np.float32)
+        return _rotate(self._rays[key], camera.rotation)
 
     def cast(self, origins: np.ndarray, dirs: np.ndarray) -> dict[str, np.ndarray]:
         """First hits: primID (-1 for a miss), barycentric u, v and distance tfar."""
@@ -126,14 +127,14 @@ class Renderer:
         hits = self.cast(origins, dirs)
         hit = hits["primID"] >= 0
         prim = np.maximum(hits["primID"], 0)
-        faces = self.mesh.faces[prim]
+        faces = self._faces[prim]
         t = np.where(hit, hits["tfar"], 0.0).astype(np.float32)
         points = camera.position.astype(np.float32) + dirs * t[:, None]
         normals = self._normals[prim]
         normals *= np.where((normals * dirs).sum(axis=1) > 0, -1.0, 1.0)[:, None].astype(np.float32)
         albedo = self._interp(self._colors, faces, hits) * self._detail(points, faces)[:, None]
         sun = light.sun().astype(np.float32)
-        diffuse = np.clip(normals @ sun, 0.0, None)
+        diffuse = np.clip(normals[:, 0] * sun[0] + normals[:, 1] * sun[1] + normals[:, 2] * sun[2], 0.0, None)
         if light.shadows:
             diffuse *= self._visibility(points, normals, sun, hit, (h, w), light.shadow_stride)
         color = albedo * (light.ambient + (1.0 - light.ambient) * diffuse)[:, None]
@@ -175,6 +176,15 @@ class Renderer:
         vis[sel] = ~self.occluded(origins, np.broadcast_to(sun, origins.shape))
         small = vis.reshape(h, w)[::stride, ::stride]
         return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR).ravel()
+
+
+def _rotate(vectors: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """`vectors @ rotation.T` for (N, 3) float32, without BLAS (its threads spin on a busy machine)."""
+    r = rotation.astype(np.float32)
+    out = vectors[:, 0:1] * r[:, 0]
+    out += vectors[:, 1:2] * r[:, 1]
+    out += vectors[:, 2:3] * r[:, 2]
+    return out
 
 
 def _tile_texture(rng: np.random.Generator, n: int) -> np.ndarray:

@@ -25,7 +25,8 @@ class SurveyOptions:
     chunk_m: float = 80.0  # slice side; each slice is meshed, labelled and rendered on its own
     max_edge_m: float | None = None  # drop longer Delaunay triangles (default 5x median edge)
     units_per_metre: float | None = None  # override the LAS unit detection
-    mesh_cell_m: float = 0.1  # point clouds: one median-height point per cell before triangulating
+    mesh_cell_m: float | None = None  # point clouds: one point per cell before triangulating (None: auto)
+    mesh_height: str = "median"  # which point of a cell: "median" (denoise) or "top" (canopy surface)
 
 
 @dataclass
@@ -117,7 +118,8 @@ def _chunk_mesh(
     else:
         idx = np.flatnonzero(sel)
         sel = np.zeros_like(sel)
-        sel[idx[median_per_cell(cloud.xyz[idx], opts.mesh_cell_m)]] = True
+        cell = opts.mesh_cell_m or auto_mesh_cell(cloud.xyz[idx])
+        sel[idx[point_per_cell(cloud.xyz[idx], cell, opts.mesh_height)]] = True
         faces = delaunay_25d(cloud.xyz[sel, :2], opts.max_edge_m)
     n = int(sel.sum())
     return SurfaceMesh(
@@ -129,16 +131,27 @@ def _chunk_mesh(
     )
 
 
-def median_per_cell(xyz: np.ndarray, cell: float) -> np.ndarray:
-    """Indices of the median-height point of each x, y cell (sorted).
+def auto_mesh_cell(xyz: np.ndarray) -> float:
+    """1.5 / sqrt(point density) over the occupied 1 m cells, at least 0.1 m: dense ground scans keep
+    their detail, sparse airborne scans lose the ground/canopy zig-zag of neighbouring returns."""
+    occupied = len(np.unique(np.floor(xyz[:, :2]).astype(np.int64), axis=0))
+    return max(0.1, 1.5 / float(np.sqrt(len(xyz) / max(occupied, 1))))
+
+
+def point_per_cell(xyz: np.ndarray, cell: float, height: str = "median") -> np.ndarray:
+    """Indices (sorted) of one point per x, y cell: the median-height one or the top one.
 
     Before a 2.5D triangulation this removes what makes the mesh spiky: several returns and strip
-    overlap at nearly the same x, y, and single-point noise; the median keeps the surface itself.
+    overlap at nearly the same x, y, and single-point noise. "median" keeps the surface itself,
+    "top" the upper envelope (tree canopies as a drone would meet them).
     """
+    if height not in ("median", "top"):
+        raise ValueError(f"mesh height must be 'median' or 'top', not {height!r}")
     c = np.floor((xyz[:, :2] - xyz[:, :2].min(axis=0)) / cell).astype(np.int64)
     key = c[:, 0] * (int(c[:, 1].max()) + 1) + c[:, 1]
     order = np.lexsort((xyz[:, 2], key))
     k = key[order]
     starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
     ends = np.r_[starts[1:], len(k)]
-    return np.sort(order[(starts + ends - 1) // 2])
+    pick = (starts + ends - 1) // 2 if height == "median" else ends - 1
+    return np.sort(order[pick])

@@ -14,7 +14,7 @@ padding taps carry (zp_in - c), and the constant (c - zp_in) * sum(w') is folded
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.lib.stride_tricks import as_strided
@@ -61,6 +61,7 @@ class Requant:
     lo: int
     hi: int
     dtype: np.dtype
+    _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __call__(self, acc: np.ndarray) -> np.ndarray:
         h = mbqm_fast(acc, self.multiplier, self.shift)
@@ -69,31 +70,51 @@ class Requant:
         return h.astype(self.dtype)
 
     def with_bias(self, acc: np.ndarray, bias: np.ndarray) -> np.ndarray:
-        """requant(acc + bias) for float `acc` holding exact integers, in as few int64 passes as possible.
+        """requant(acc + bias) for `acc` [N, O] holding exact integers, in as few int64 passes as possible.
 
         Same arithmetic as `mbqm_fast` when every shift is <= 0 (multiplier < 1, the conv case):
         the bias and the SRDHM nudge are folded into one add, bias*M + 2^30 (|acc + bias| < 2^31 and
-        M < 2^31 keep every term below 2^63); the zero point is added after the clamp, in the output type.
+        M < 2^31 keep every term below 2^63); the zero point is added after the clamp, in the output
+        type. The per-channel constants are tiled to the block's flat length, so every pass is a
+        long 1-D loop instead of a broadcast over rows of O elements.
         """
         if np.any(self.shift > 0) or np.any(self.multiplier == INT32_MIN):
             a = acc.astype(np.int64)
             a += bias
             return self(a)
-        right = -self.shift
-        h = acc.astype(np.int64)
-        h *= self.multiplier
-        h += bias * self.multiplier + (1 << 30)
+        m, nudge, half, right = self._tiled(acc.size, bias)
+        h = acc.reshape(-1).astype(np.int64)
+        h *= m
+        h += nudge
         h >>= 31
         neg = h >> 63  # -1 where negative: ties then round away from zero
-        if np.any(right == 0):
+        if np.any(self.shift == 0):
             neg &= -(right > 0).astype(np.int64)
         h += neg
-        h += np.where(right > 0, np.int64(1) << np.maximum(right - 1, 0), 0)
+        h += half
         h >>= right
         np.clip(h, self.lo - self.zero_point, self.hi - self.zero_point, out=h)
         out = h.astype(self.dtype)
-        out += np.asarray(self.zero_point).astype(self.dtype) if self.zero_point else 0
-        return out
+        if self.zero_point:
+            out += np.asarray(self.zero_point).astype(self.dtype)
+        return out.reshape(acc.shape)
+
+    def _tiled(self, size: int, bias: np.ndarray):
+        """(M, bias*M + 2^30, 2^(R-1), R) tiled to `size` elements; cached per (size, bias)."""
+        key = (size, bias.tobytes())
+        hit = self._cache.get(key)
+        if hit is None:
+            o = self.multiplier.size if self.multiplier.size > 1 else bias.size
+            reps = size // max(o, 1)
+            right = np.broadcast_to(-self.shift, (o,)).astype(np.int64)
+            m = np.broadcast_to(self.multiplier, (o,)).astype(np.int64)
+            half = np.where(right > 0, np.int64(1) << np.maximum(right - 1, 0), 0)
+            nudge = np.broadcast_to(bias, (o,)).astype(np.int64) * m + (1 << 30)
+            hit = tuple(np.tile(a, reps) for a in (m, nudge, half, right))
+            if len(self._cache) > 8:
+                self._cache.clear()
+            self._cache[key] = hit
+        return hit
 
 
 @dataclass(frozen=True)
