@@ -188,8 +188,9 @@ def load_config(path: str | Path | None = None, overrides: typing.Iterable[tuple
         try:
             data = tomllib.loads(p.read_text())
         except FileNotFoundError:
-            raise ConfigError(f"config file {p} not found (print a default with `payload config --default`)") \
-                from None
+            raise ConfigError(
+                f"config file {p} not found (print a default with `payload config --default`)"
+            ) from None
         except (OSError, UnicodeDecodeError) as exc:
             raise ConfigError(f"config file {p}: cannot read ({exc})") from None
         except tomllib.TOMLDecodeError as exc:
@@ -223,7 +224,9 @@ def validate(cfg: Config) -> None:
     for name in ("theta_safe", "theta_danger"):
         v = getattr(p, name)
         if not (v < 0 or 0.0 <= v <= 1.0):
-            raise ConfigError(f"config key perception.{name}: {v} is outside [0, 1] (negative: model default)")
+            raise ConfigError(
+                f"config key perception.{name}: {v} is outside [0, 1] (negative: model default)"
+            )
     if p.e1_kernel < 1 or p.e1_kernel % 2 == 0:
         raise ConfigError(f"config key perception.e1_kernel: {p.e1_kernel} must be an odd number >= 1")
     if p.e2_history < 1:

@@ -59,8 +59,8 @@ def main(args: argparse.Namespace) -> int:
         args.model, args.backend, threads=args.threads, device=args.device, resolver=args.resolver
     ) as backend:
         result = backend.infer(frame)
-        detail = getattr(backend, "detail", backend.name)
-        notes = list(getattr(backend, "notes", []))
+        detail = backend.detail or backend.name
+        notes = list(getattr(backend, "notes", None) or [])
     try:
         with args.output.open("wb") as f:
             np.savez(f, **result.outputs)

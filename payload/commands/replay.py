@@ -291,7 +291,7 @@ def replay(
     summary = {
         "video": str(info.path),
         "model": str(model) if model else "",
-        "backend": getattr(backend, "detail", backend.name),
+        "backend": backend.detail or backend.name,
         "mode": "realtime" if realtime else "deterministic",
         "source": {
             "width": info.width,

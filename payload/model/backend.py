@@ -40,6 +40,8 @@ class Backend(abc.ABC):
     """A loaded model ready to run frames. Create through `payload.model.backends.open_backend`."""
 
     name: str = "?"
+    detail: str = ""  # e.g. "xnnpack, 2 threads" or "usb:0"
+    notes: list[str]  # why other backends were not chosen (set by `auto`); instances set it
 
     input: TensorSpec
     outputs: list[TensorSpec]
@@ -50,6 +52,7 @@ class Backend(abc.ABC):
 
     def close(self) -> None:
         """Release the interpreter/device. Idempotent."""
+        return None
 
     def __enter__(self) -> Backend:
         return self

@@ -339,8 +339,8 @@ def _open_auto(path: Path, *, threads: int, device: str, resolver: str) -> Backe
             reasons.append((name, exc))
             continue
         notes = [f"{n} not used: {e}" for n, e in reasons]
-        backend.notes = notes  # type: ignore[attr-defined]
-        log.info("backend auto: running %s%s", getattr(backend, "detail", name),
+        backend.notes = notes
+        log.info("backend auto: running %s%s", backend.detail or name,
                  "".join(f"; {n}" for n in notes))
         return backend
     summary = "; ".join(f"{n}: {e}" for n, e in reasons)

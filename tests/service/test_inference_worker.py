@@ -125,7 +125,6 @@ def test_needs_a_recipe(recipes):
 FIXTURE = Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "models" / "unet_3stage.tflite"
 
 
-@pytest.mark.skipif(not FIXTURE.exists(), reason="fixture model not built (python -m tools.model fixtures)")
 def test_worker_result_equals_the_in_process_backend_exactly():
     from payload.model.backends import open_backend
 

@@ -186,7 +186,7 @@ def test_targets_older_than_the_limit_are_never_sent(fc):
         while svc.stale_dropped < 10 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert svc.stale_dropped >= 10 and svc.health.processed >= 10
-        assert fc.of_type("HEARTBEAT")  # the link itself is fine
+        assert fc.wait_for("HEARTBEAT", timeout=5)  # the link itself is fine
     assert fc.of_type("LANDING_TARGET") == []
 
 

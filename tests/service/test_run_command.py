@@ -10,7 +10,6 @@ import time
 import tomllib
 from pathlib import Path
 
-import pytest
 from svc_fakes import SwitchableSource, write_video
 from svc_harness import make_config, running
 
@@ -26,7 +25,6 @@ def _run(*args: str, timeout: float = 30) -> subprocess.CompletedProcess:
     return subprocess.run([*PAYLOAD, *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 
-@pytest.mark.skipif(not FIXTURE.exists(), reason="fixture model not built (python -m tools.model.fixtures)")
 def test_real_numpy_backend_end_to_end(fc):
     """The real reader/executor in the worker, the real Perception: frames processed, MAVLink invariants."""
     cam = SwitchableSource(fps=5)
@@ -44,7 +42,6 @@ def test_real_numpy_backend_end_to_end(fc):
     assert len(fc.of_type("HEARTBEAT")) >= 2
 
 
-@pytest.mark.skipif(not FIXTURE.exists(), reason="fixture model not built (python -m tools.model.fixtures)")
 def test_sigterm_stops_payload_run_within_two_seconds(fc, tmp_path):
     video = write_video(tmp_path / "v.avi", frames=40, fps=10.0)
     status = tmp_path / "status.json"
