@@ -8,6 +8,7 @@ overrides (from `--set` or from dedicated CLI flags). Unknown keys and wrongly t
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
@@ -128,11 +129,11 @@ def _convert(key: str, value: Any, hint: Any) -> Any:
         if isinstance(value, bool):
             raise ConfigError(f"config key {key}: expected a number, got {value!r}")
         try:
-            if isinstance(value, int | float | str):
-                return float(value)
+            if isinstance(value, int | float | str) and math.isfinite(number := float(value)):
+                return number  # nan would slip through every range check (nan > limit is False)
         except ValueError:
             pass
-        raise ConfigError(f"config key {key}: expected a number, got {value!r}")
+        raise ConfigError(f"config key {key}: expected a finite number, got {value!r}")
     if hint is str:
         if isinstance(value, str):
             return value
@@ -241,6 +242,8 @@ def validate(cfg: Config) -> None:
         sec, key = dotted.split(".")
         if getattr(getattr(cfg, sec), key) <= 0:
             raise ConfigError(f"config key {dotted}: must be > 0")
+    if cfg.model.threads < 1:
+        raise ConfigError(f"config key model.threads: {cfg.model.threads} must be >= 1")
     if cfg.model.max_restarts < 1:
         raise ConfigError(f"config key model.max_restarts: {cfg.model.max_restarts} must be >= 1")
     if not 1 <= cfg.mavlink.source_component <= 255 or not 0 <= cfg.mavlink.target_system <= 255:

@@ -6,8 +6,6 @@ import argparse
 import json
 from pathlib import Path
 
-from payload.errors import ModelError
-
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
@@ -22,12 +20,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from payload.model.backends import not_a_model_file
     from payload.model.reader import load_model
     from payload.model.summary import format_text, summarize
 
     path: Path = args.model
     if not path.is_file():
-        raise ModelError(f"model {path}: no such file")
+        raise not_a_model_file(path)
     summary = summarize(load_model(path, validate=False))  # describe even what numpy can't run
     if args.json:
         print(json.dumps({"model": str(path), **summary.to_dict()}, indent=2))

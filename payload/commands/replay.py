@@ -23,7 +23,7 @@ from payload.model.backend import Backend, InferenceResult
 from payload.model.metadata import ModelMetadata, load_metadata
 from payload.perception.pipeline import FrameDecision, Perception
 from payload.perception.report import frame_record, percentiles
-from payload.perception.runner import FrameItem, run_video
+from payload.perception.runner import FrameItem, RunStats, run_video
 from payload.perception.video import VideoReader
 
 BACKENDS = ("auto", "edgetpu", "litert", "numpy")
@@ -100,11 +100,11 @@ def model_path(cfg: Config) -> Path:
 
 def open_model(cfg: Config) -> tuple[Backend, ModelMetadata, Path]:
     """(backend, metadata, path) of the configured model."""
-    from payload.model.backends import open_backend
+    from payload.model.backends import not_a_model_file, open_backend
 
     path = model_path(cfg)
     if not path.is_file():
-        raise ModelError(f"model {path}: no such file")
+        raise not_a_model_file(path)
     try:
         backend = open_backend(path, cfg.model.backend, cfg.model.threads, cfg.model.edgetpu_device)
     except ModelError as exc:
@@ -161,9 +161,35 @@ class Progress:
             sys.stderr.flush()
 
 
+class ReplayInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a replay, after --report and --out were saved for the frames processed so far."""
+
+    def __init__(self, summary: dict[str, Any]) -> None:
+        super().__init__()
+        self.summary = summary
+
+
+def check_writable(path: Path, flag: str) -> None:
+    """Fail before a long run, not after it, when `path` cannot be written (nothing is left behind)."""
+    if path.is_dir():
+        raise InputError(f"{flag} {path}: is a folder; give a file name")
+    if not path.parent.is_dir():
+        raise InputError(f"{flag} {path}: folder {path.parent} does not exist")
+    existed = path.exists()
+    try:
+        with path.open("a"):
+            pass
+    except OSError as exc:
+        raise InputError(f"{flag} {path}: cannot write there ({exc.strerror or exc})") from None
+    if not existed:
+        path.unlink(missing_ok=True)
+
+
 def open_writer(path: Path, fps: float, width: int, height: int) -> cv2.VideoWriter:
     """An annotated-video writer (mp4v for .mp4, MJPG for .avi/.mkv)."""
     fourcc = cv2.VideoWriter_fourcc(*("mp4v" if path.suffix.lower() in (".mp4", ".m4v", ".mov") else "MJPG"))
+    if path.is_dir():
+        raise InputError(f"--out {path}: is a folder; give a video file name (.mp4 or .avi)")
     if path.parent and not path.parent.exists():
         raise InputError(f"--out {path}: folder {path.parent} does not exist")
     writer = cv2.VideoWriter(str(path), fourcc, fps or 10.0, (width, height))
@@ -213,6 +239,9 @@ def main(args: argparse.Namespace) -> int:
     video = Path(args.video) if args.video else default_video()
     if args.max_frames is not None and args.max_frames < 1:
         raise InputError("--max-frames must be >= 1")
+    for flag, out in (("--report", args.report), ("--out", args.out)):
+        if out:
+            check_writable(Path(out), flag)  # before the long run, not after it
     with VideoReader(video) as reader:
         backend, meta, mpath = open_model(cfg)
         try:
@@ -227,8 +256,25 @@ def main(args: argparse.Namespace) -> int:
                 max_frames=args.max_frames,
                 model=mpath,
             )
+        except ReplayInterrupted as exc:
+            print_summary(exc.summary)
+            outputs = (("--report", args.report), ("--out", args.out))
+            saved = [f"{flag} {path}" for flag, path in outputs if path]
+            print(
+                f"payload replay: interrupted after {exc.summary['frames']} frames"
+                + (f"; {' and '.join(saved)} hold those frames" if saved else ""),
+                file=sys.stderr,
+            )
+            return 130
         finally:
             backend.close()
+    if summary["truncated"]:
+        print(
+            f"payload replay: warning: video {video} ended after {summary['frames_read']} of the "
+            f"{summary['source']['frame_count']} frames its header declares (truncated or corrupt?); "
+            "the results cover the frames read",
+            file=sys.stderr,
+        )
     print_summary(summary)
     return 0
 
@@ -277,10 +323,16 @@ def replay(
         last[:] = [d]
         progress.update(len(rows))
 
+    interrupted = False
     try:
         stats = run_video(
             reader, backend, perception.preprocess, on_result, realtime=realtime, max_frames=max_frames
         )
+    except KeyboardInterrupt:  # keep what was processed: the report and video of the frames so far
+        if not rows:
+            raise
+        interrupted = True
+        stats = RunStats(len(rows), len(rows), 0, time.perf_counter() - t_start)
     finally:
         progress.close()
         if writer is not None:
@@ -312,9 +364,16 @@ def replay(
         "verdict": "safe" if perception.evaluator.vote.verdict else "unsafe",
         "settings": settings_summary(perception),
         "out": out or None,
+        "interrupted": interrupted,
+        # fewer frames than the container declares: a truncated or corrupt file
+        "truncated": not interrupted
+        and 0 < stats.frames_read < info.frame_count
+        and (max_frames is None or stats.frames_read < max_frames),
     }
     if report:
         write_json(Path(report), {"summary": summary, "frames": rows})
+    if interrupted:
+        raise ReplayInterrupted(summary)
     return summary
 
 

@@ -19,6 +19,7 @@ from payload.commands.replay import (
     Progress,
     add_model_options,
     add_perception_options,
+    check_writable,
     config_from_args,
     open_model,
     write_json,
@@ -104,6 +105,9 @@ def main(args: argparse.Namespace) -> int:
         _check_plot_available()
     if args.max_frames is not None and args.max_frames < 1:
         raise InputError("--max-frames must be >= 1")
+    for flag, out in (("--csv", args.csv), ("--json", args.json), ("--plot", args.plot)):
+        if out:
+            check_writable(Path(out), flag)  # before the long run, not after it
     backend, meta, mpath = open_model(cfg)
     results: list[VideoResult] = []
     failures: list[dict[str, str]] = []

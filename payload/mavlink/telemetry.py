@@ -13,6 +13,7 @@ GIMBAL_FLAGS_YAW_LOCK = 8
 GIMBAL_FLAGS_YAW_IN_VEHICLE_FRAME = 64
 GIMBAL_FLAGS_YAW_IN_EARTH_FRAME = 128
 ROTATION_PITCH_270 = 25  # MAV_SENSOR_ROTATION_PITCH_270: facing down
+SIGNAL_QUALITY_INVALID = 1  # DISTANCE_SENSOR.signal_quality: 0 unknown, 1 invalid, 100 perfect
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,9 @@ class Telemetry:
     rangefinder: Scalar | None = None  # metres, downward sensor
     relative_alt: Scalar | None = None  # metres above home
     local_position: Position | None = None
+    gimbal_seen: bool = False  # a gimbal has reported since start (kept across `clear()`)
     _attitudes: deque[Attitude] = field(default_factory=lambda: deque(maxlen=64))
+    _positions: deque[Position] = field(default_factory=lambda: deque(maxlen=64))
 
     def update(self, msg: Any, rx_ns: int) -> None:
         """Take one received MAVLink message (others are ignored)."""
@@ -79,21 +82,33 @@ class Telemetry:
             else:  # older gimbals: yaw lock means earth-referenced yaw
                 earth = bool(flags & GIMBAL_FLAGS_YAW_LOCK)
             self.gimbal = Gimbal(roll, pitch, yaw, earth, rx_ns)
+            self.gimbal_seen = True
         elif kind == "MOUNT_STATUS":
             cd = math.radians(0.01)
             self.gimbal = Gimbal(msg.pointing_b * cd, msg.pointing_a * cd, msg.pointing_c * cd, False, rx_ns)
+            self.gimbal_seen = True
         elif kind == "DISTANCE_SENSOR":
-            if msg.orientation == ROTATION_PITCH_270 and msg.min_distance <= msg.current_distance <= \
-                    msg.max_distance and msg.current_distance > 0:
+            invalid = getattr(msg, "signal_quality", 0) == SIGNAL_QUALITY_INVALID
+            if msg.orientation == ROTATION_PITCH_270 and not invalid and msg.min_distance <= \
+                    msg.current_distance <= msg.max_distance and msg.current_distance > 0:
                 self.rangefinder = Scalar(msg.current_distance / 100.0, rx_ns)
         elif kind == "GLOBAL_POSITION_INT":
             self.relative_alt = Scalar(msg.relative_alt / 1000.0, rx_ns)
         elif kind == "LOCAL_POSITION_NED":
             self.local_position = Position(msg.x, msg.y, msg.z, rx_ns)
+            self._positions.append(self.local_position)
 
     def attitude_at(self, t_ns: int, max_age_ns: int) -> Attitude | None:
         """The attitude sample received nearest to `t_ns`, if one lies within `max_age_ns` of it."""
         best = min(self._attitudes, key=lambda a: abs(a.rx_ns - t_ns), default=None)
+        if best is None or abs(best.rx_ns - t_ns) > max_age_ns:
+            return None
+        return best
+
+    def position_at(self, t_ns: int, max_age_ns: int) -> Position | None:
+        """The local position received nearest to `t_ns` (the exposure), if one lies within `max_age_ns`."""
+        samples = [*self._positions, *([self.local_position] if self.local_position else [])]
+        best = min(samples, key=lambda p: abs(p.rx_ns - t_ns), default=None)
         if best is None or abs(best.rx_ns - t_ns) > max_age_ns:
             return None
         return best
@@ -117,6 +132,7 @@ class Telemetry:
         """Drop everything (after an autopilot reboot)."""
         self.attitude = self.gimbal = self.rangefinder = self.relative_alt = self.local_position = None
         self._attitudes.clear()
+        self._positions.clear()
 
 
 @dataclass

@@ -298,6 +298,12 @@ def open_edgetpu(model_path: Path, *, threads: int = 2, device: str = "") -> Lit
     return backend
 
 
+def not_a_model_file(path: Path) -> ModelError:
+    """The error for a model path that is not a file: missing, or a folder."""
+    what = "is a folder, not a .tflite file" if path.is_dir() else "no such file"
+    return ModelError(f"model {path}: {what}")
+
+
 def open_backend(
     model_path: str | Path,
     kind: str = "auto",
@@ -314,7 +320,7 @@ def open_backend(
     if kind not in KINDS:
         raise BackendUnavailable(f"unknown backend {kind!r}; choose one of {', '.join(KINDS)}")
     if not path.is_file():
-        raise ModelError(f"model {path}: no such file")
+        raise not_a_model_file(path)
     if kind == "numpy":
         return NumpyBackend(path, threads=NUMPY_BLAS_THREADS)
     if kind == "litert":

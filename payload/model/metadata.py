@@ -78,7 +78,11 @@ def load_metadata(model_path: str | Path) -> ModelMetadata:
         kwargs["classes"] = tuple(kwargs["classes"])
     try:
         meta = ModelMetadata(**kwargs)
-        meta.safe_index  # noqa: B018 - validates safe_class against classes
     except (TypeError, ValueError) as exc:
         raise ModelError(f"model metadata {path}: {exc}") from None
+    if meta.safe_class not in meta.classes:
+        raise ModelError(
+            f"model metadata {path}: safe_class {meta.safe_class!r} is not one of classes "
+            f"{list(meta.classes)}; fix the JSON or re-export it with `python -m tools.model convert`"
+        )
     return meta

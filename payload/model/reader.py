@@ -69,9 +69,14 @@ _SKIP_METHODS = re.compile(r"^(Init|GetRootAs.*|.*BufferHasIdentifier|.*IsNone|.
 def load_model(source: str | Path | bytes | bytearray | memoryview, *, validate: bool = True) -> Graph:
     """Load a .tflite model from a path or its bytes; `validate=False` skips the emulator's op checks."""
     buf = _read_source(source)
-    graph = parse_model(buf)
-    if validate:
-        validate_graph(graph)
+    try:
+        graph = parse_model(buf)
+        if validate:
+            validate_graph(graph)
+    except ModelError as exc:
+        if isinstance(source, str | Path):  # name the file: "model file is empty" alone says not which
+            raise ModelError(f"model {source}: {exc}") from None
+        raise
     return graph
 
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from payload.config import PerceptionConfig
-from payload.errors import ConfigError, InputError
+from payload.errors import ConfigError, InputError, ModelError
 from payload.model.backend import InferenceResult, TensorSpec
 from payload.model.metadata import ModelMetadata
 from payload.perception import landing, masks, preprocess, probabilities, verdict
@@ -78,6 +78,9 @@ def settings_from_config(cfg: PerceptionConfig, meta: ModelMetadata) -> PostSett
     """Resolve thresholds (negative: from the model metadata; θd defaults to 1 - θs) and check E1."""
     if cfg.theta_safe < 0 and cfg.theta_danger < 0:
         ts, td = meta.theta_safe, meta.theta_danger
+        for name, v in (("theta_safe", ts), ("theta_danger", td)):
+            if not 0.0 <= v <= 1.0:  # also NaN: a bad threshold could call every pixel safe
+                raise ModelError(f"model metadata {name} {v} is outside [0, 1]; fix the model's .json")
     else:
         ts, td = masks.resolve_thresholds(cfg.theta_safe, cfg.theta_danger, meta.theta_safe)
     if not 0.0 <= cfg.e1_threshold < 1.0:

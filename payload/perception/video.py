@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,9 +33,13 @@ class VideoReader:
             raise InputError(f"video {self.path}: no such file")
         if not self.path.is_file():
             raise InputError(f"video {self.path}: not a file")
+        # FFmpeg's own log ("moov atom not found") would add lines to our one-line error; read once.
+        os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
         self._cap = cv2.VideoCapture(str(self.path))
         if not self._cap.isOpened():
-            raise InputError(f"video {self.path}: cannot be opened as a video (unknown format or corrupt)")
+            raise InputError(
+                f"video {self.path}: cannot be opened as a video (unknown format, corrupt or truncated)"
+            )
         fps = float(self._cap.get(cv2.CAP_PROP_FPS) or 0.0)
         if not np.isfinite(fps) or fps <= 0 or fps > 1000:
             fps = 0.0

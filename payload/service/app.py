@@ -41,6 +41,7 @@ INTERVAL_RETRY_S = 1.0
 INTERVAL_TRIES = 5
 TIMESYNC_PERIOD_S = 1.0
 BOOT_MS_MESSAGES = ("ATTITUDE", "GLOBAL_POSITION_INT", "SYSTEM_TIME", "LOCAL_POSITION_NED")
+VEHICLE_STATE_MESSAGES = ("ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")  # autopilot only
 
 
 @dataclass(frozen=True)
@@ -167,7 +168,10 @@ class Service:
                 self.health.inference_failures += 1
                 continue
             if self._perception_gen != sup.generation:
-                self.perception = self.perception_factory(self.meta, self.cfg.perception, sup.input)
+                # a restarted worker with the same input keeps the E2 history: forgetting recent unsafe
+                # pixels would make the first frames after a crash look safer than they are
+                if self.perception is None or getattr(self.perception, "input_spec", None) != sup.input:
+                    self.perception = self.perception_factory(self.meta, self.cfg.perception, sup.input)
                 self._perception_gen = sup.generation
             perception = self.perception
             try:
@@ -217,8 +221,11 @@ class Service:
         self.health.verdict = "safe" if decision.square_safe else "unsafe"
         reason = ""
         target = None
+        history = getattr(getattr(perception, "evaluator", None), "history", None)
         if decision.landing_px is None:
             reason = "no pixel is safe enough"
+        elif self.cfg.perception.e2 and history is not None and len(history) < history.n:
+            reason = "E2 history not yet full"  # too few frames to trust that a hazard is not flickering
         elif m > 0 and height is None:
             reason = "min_clearance_m set but no height known"
         else:
@@ -230,6 +237,8 @@ class Service:
             self.no_target_reason = reason
             if decision.landing_px is None:
                 self.announcer.update("site", "none", mm.SEVERITY["warning"], "no safe landing site")
+            elif reason.startswith("E2 history"):
+                pass  # a second of warm-up is not a degraded state worth a WARNING
             else:
                 self.announcer.update("site", f"blocked:{reason}", mm.SEVERITY["warning"],
                                       f"no target: {reason}")
@@ -269,11 +278,13 @@ class Service:
         return "up" if age <= HEARTBEAT_TIMEOUT_S else "lost"
 
     def _build_target(self, out: Outgoing) -> Any:
-        remote = self.timesync.to_remote_us(out.t_ns)
-        time_usec = remote if remote is not None and remote > 0 else out.t_ns // 1000
         t = out.target
         if t.form == "local_ned":
-            return mm.landing_target_local_ned(time_usec, t.position, t.distance, t.angle_x, t.angle_y)
+            # PX4 maps time_usec through its own TIMESYNC offset (from our replies to its requests), so it
+            # must be our monotonic clock: an autopilot-clock stamp would be shifted by the offset twice
+            return mm.landing_target_local_ned(out.t_ns // 1000, t.position, t.distance, t.angle_x, t.angle_y)
+        remote = self.timesync.to_remote_us(out.t_ns)
+        time_usec = remote if remote is not None and remote > 0 else out.t_ns // 1000
         return mm.landing_target_angles(time_usec, t.frame, t.angle_x, t.angle_y, t.distance)
 
     async def _tx_task(self) -> None:
@@ -286,7 +297,12 @@ class Service:
                 continue
             if not self.link_up():
                 continue
-            if self.link.send(self._build_target(out)):
+            try:
+                msg = self._build_target(out)
+            except ValueError as exc:  # a target the builders refuse (zero, non-finite): never sent
+                self._frame_error("tx", exc)
+                continue
+            if self.link.send(msg):
                 self.health.on_sent((self.clock_ns() - out.t_ns) / 1e6)
 
     def _on_link_state(self, state: str, detail: str) -> None:
@@ -317,7 +333,8 @@ class Service:
         if kind == "TIMESYNC":
             if msg.tc1 == 0:
                 link.send(mm.timesync_reply(now_ns, msg.ts1))
-            else:
+            elif (msg.get_srcSystem(), msg.get_srcComponent()) == (link.system_id, link.target_component):
+                # TIMESYNC has no target: a GCS or another companion may answer our request too
                 self.timesync.on_reply(msg.tc1, msg.ts1, now_ns)
             return
         if msg.get_srcSystem() != link.system_id:
@@ -340,6 +357,8 @@ class Service:
                     self._interval_acks.add(pending[0])
                     self._interval_due.pop(pending[0], None)
             return
+        if kind in VEHICLE_STATE_MESSAGES and msg.get_srcComponent() != link.target_component:
+            return  # e.g. a MAVLink gimbal's own ATTITUDE: not the vehicle's attitude
         self.telemetry.update(msg, now_ns)
 
     async def _rx_task(self) -> None:

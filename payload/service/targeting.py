@@ -44,6 +44,9 @@ def solve_target(
     r_m = g.mount_ray_for_pixel(intr, *pixel)
     att = telemetry.attitude_at(capture_ns, ATTITUDE_MATCH_NS)
     gim = telemetry.fresh_gimbal(now_ns, TELEMETRY_MAX_AGE_NS) if cam.use_gimbal_attitude else None
+    if cam.use_gimbal_attitude and gim is None and (telemetry.gimbal is not None or telemetry.gimbal_seen):
+        # a gimbal that has reported is not where the fixed mount says: its old pose is unknown now
+        return None, "gimbal attitude is stale"
     local_frd = link.frame == "LOCAL_FRD" and link.px4_mode == "off"
 
     r_b = r_l = None  # body ray, levelled (yaw-aligned) ray
@@ -77,7 +80,7 @@ def solve_target(
     ray_b = tuple(float(c) for c in r_b) if r_b is not None else None
 
     if link.px4_mode == "local_ned":
-        pos = telemetry.fresh_position(now_ns, TELEMETRY_MAX_AGE_NS)
+        pos = telemetry.position_at(capture_ns, ATTITUDE_MATCH_NS)  # where the vehicle was at the exposure
         if att is None or pos is None or distance <= 0:
             return None, "LOCAL_NED needs attitude, local position and a height"
         r_n = g.unit(g.body_to_ned(r_b, att.roll, att.pitch, att.yaw)) * distance

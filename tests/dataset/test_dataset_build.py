@@ -121,3 +121,13 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "no such survey file" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_videos_with_an_empty_or_foreign_sites_file_is_one_line(tmp_path: Path, capsys) -> None:
+    sites = tmp_path / "sites.csv"
+    for text in ("", "hello\n", "name,x,y,z,label,radius,safe_fraction,kind\n"):
+        sites.write_text(text)
+        assert main(["videos", "--sites", str(sites), "--out", str(tmp_path / "v")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "lists no sites" in err and str(sites) in err, err
+    assert not (tmp_path / "v").exists()

@@ -113,3 +113,16 @@ def test_bench_runs_the_inference_benchmark(capsys):
 def test_bench_unknown_suite(capsys):
     code, _, err = run(capsys, "bench", "nope")
     assert code == 2 and "benchmark 'nope' not found" in err and "inference" in err
+
+
+def test_infer_model_errors_name_the_file(capsys, tmp_path, frame):
+    src = tmp_path / "in.npy"
+    np.save(src, frame)
+    empty = tmp_path / "empty.tflite"
+    empty.write_bytes(b"")
+    code, _, err = run(capsys, "infer", empty, "-i", src, "-o", tmp_path / "o.npz", "-b", "numpy")
+    assert code == 2 and err == f"payload infer: error: model {empty}: model file is empty\n"
+    for kind in ("numpy", "litert", "auto"):
+        code, _, err = run(capsys, "infer", tmp_path, "-i", src, "-o", tmp_path / "o.npz", "-b", kind)
+        assert code == 2, kind
+        assert err == f"payload infer: error: model {tmp_path}: is a folder, not a .tflite file\n"

@@ -169,3 +169,16 @@ def test_info_on_mutated_models_never_crashes(edits):
     except PayloadError:
         return
     assert format_text(summary) and json.dumps(summary.to_dict())
+
+
+def test_bad_file_errors_name_the_file(capsys, tmp_path):
+    """"model file is empty" alone does not say which file; a folder is not "no such file"."""
+    bad = tmp_path / "bad.tflite"
+    bad.write_bytes(b"")
+    code, _, err = run(capsys, "info", str(bad))
+    assert code == 2 and err == f"payload info: error: model {bad}: model file is empty\n"
+    bad.write_bytes(PAPER.read_bytes()[:5000])
+    code, _, err = run(capsys, "info", str(bad))
+    assert code == 2 and err.startswith(f"payload info: error: model {bad}: corrupt or truncated")
+    code, _, err = run(capsys, "info", str(tmp_path))
+    assert code == 2 and err == f"payload info: error: model {tmp_path}: is a folder, not a .tflite file\n"

@@ -261,3 +261,83 @@ def test_deterministic_mode_is_repeatable(tmp_path, make_video, fake_model, caps
         frames = json.loads((tmp_path / name).read_text())["frames"]
         runs.append([{k: v for k, v in f.items() if k != "timings_ms"} for f in frames])
     assert runs[0] == runs[1]
+
+
+def test_truncated_video_is_reported_not_silently_short(tmp_path, make_video, fake_model, capsys):
+    video = make_video("v.avi", n=30)
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(video.read_bytes()[: video.stat().st_size // 2])
+    report = tmp_path / "r.json"
+    rc, _, err = run(["replay", str(cut), "--report", str(report)], capsys)
+    s = json.loads(report.read_text())["summary"]
+    assert rc == 0 and 0 < s["frames"] < 30 and s["truncated"] is True
+    assert f"ended after {s['frames']} of the 30 frames" in err and "truncated" in err
+    rc, _, err = run(["replay", str(video), "--report", str(report), "--max-frames", "5"], capsys)
+    assert rc == 0 and json.loads(report.read_text())["summary"]["truncated"] is False and err == ""
+
+
+def test_truncated_mp4_is_one_line_without_ffmpeg_noise(tmp_path):
+    """The console script, so that FFmpeg's own stderr ("moov atom not found") would show."""
+    import subprocess
+    import sys
+
+    from payload import paths
+
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes(paths.sample_video().read_bytes()[:5000])
+    r = subprocess.run([sys.executable, "-m", "payload", "replay", str(cut)], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert r.stderr.startswith(f"payload replay: error: video {cut}: cannot be opened")
+    assert "truncated" in r.stderr
+
+
+def test_ctrl_c_keeps_the_report_and_video_of_the_frames_so_far(
+    tmp_path, make_video, monkeypatch, fake_backend, capsys
+):
+    class Interrupted(fake_backend):
+        def infer(self, frame):
+            if self.calls == 5:
+                raise KeyboardInterrupt  # what SIGINT raises in the main (inference) thread
+            return super().infer(frame)
+
+    meta = ModelMetadata(input_height=64, input_width=64, theta_safe=0.5, theta_danger=0.5)
+    monkeypatch.setattr(replay, "open_model", lambda cfg: (Interrupted(64), meta, Path("fake")))
+    report, out_video = tmp_path / "r.json", tmp_path / "a.avi"
+    rc, out, err = run(
+        ["replay", str(make_video("v.avi", n=12)), "--report", str(report), "--out", str(out_video)], capsys
+    )
+    assert rc == 130 and "Traceback" not in err
+    assert f"interrupted after 5 frames; --report {report} and --out {out_video} hold those frames" in err
+    data = json.loads(report.read_text())
+    assert data["summary"]["interrupted"] is True and data["summary"]["frames"] == len(data["frames"]) == 5
+    cap = cv2.VideoCapture(str(out_video))
+    n = 0
+    while cap.read()[0]:
+        n += 1
+    assert n == 5
+    assert "frames   5 processed" in out
+
+
+@pytest.mark.parametrize("flag", ["--report", "--out"])
+def test_unwritable_outputs_fail_before_any_inference(tmp_path, make_video, fake_model, capsys, flag):
+    video = make_video("v.avi")
+    folder = tmp_path / "folder.mp4"
+    folder.mkdir()
+    for target, needle in ((folder, "is a folder"), (tmp_path / "no" / "r.mp4", "does not exist"),
+                           (Path("/proc/payload-qa.mp4"), "cannot write there")):  # fmt: skip
+        rc, _, err = run(["replay", str(video), flag, str(target)], capsys)
+        one_line_error(rc, err, flag, str(target), needle)
+    assert fake_model == []  # the model was never opened, no frame was run
+    assert not (tmp_path / "no").exists()
+
+
+def test_model_folder_and_bad_metadata(tmp_path, make_video, capsys):
+    video = make_video("v.avi")
+    rc, _, err = run(["replay", str(video), "--model", str(tmp_path)], capsys)
+    one_line_error(rc, err, str(tmp_path), "is a folder")
+    model = tmp_path / "m.tflite"
+    model.write_bytes(FIXTURE_MODEL.read_bytes())
+    (tmp_path / "m.json").write_text('{"classes": ["ground"], "safe_class": "safe"}')
+    rc, _, err = run(["replay", str(video), "--model", str(model), "--backend", "litert"], capsys)
+    err = "\n".join(line for line in err.splitlines() if "XNNPACK" not in line)
+    one_line_error(rc, err, "m.json", "safe_class 'safe' is not one of classes ['ground']")

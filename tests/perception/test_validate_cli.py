@@ -194,3 +194,17 @@ def test_sweep_equals_independent_evaluators():
     preds = sweep.predictions()
     assert preds == {k: ev.vote.prediction for k, ev in singles.items()}
     assert len(set(preds.values())) > 3  # the settings really differ on this sequence
+
+
+@pytest.mark.parametrize("flag", ["--csv", "--json", "--plot"])
+def test_unwritable_output_fails_before_any_video_runs(tmp_path, make_video, fake_model, capsys, flag):
+    """A long validation must not be thrown away at the end because one output path is bad."""
+    m = write_manifest(tmp_path, make_video, [("safe1.avi", "safe", "safe", None)])
+    other = tmp_path / "ok.json"
+    for target, needle in ((tmp_path, "is a folder"), (tmp_path / "no" / "x.out", "does not exist")):
+        argv = ["validate", str(m), flag, str(target)]
+        rc = cli.main(argv if flag == "--json" else [*argv, "--json", str(other)])
+        _, err = capsys.readouterr()
+        assert rc == 2 and err.count("\n") == 1 and err.startswith(f"payload validate: error: {flag} "), err
+        assert needle in err
+    assert fake_model == [] and not other.exists()

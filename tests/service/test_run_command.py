@@ -165,3 +165,17 @@ def test_config_check_reports_the_bad_key(tmp_path, capsys):
 def test_example_config_in_systemd_is_valid(capsys):
     rc, _, err = _cli(capsys, "config", "--check", str(ROOT / "systemd" / "payload.toml"))
     assert rc == 0, err
+
+
+def test_non_finite_numbers_and_zero_threads_are_config_errors(tmp_path, capsys):
+    """nan passes every `value <= 0` check: max_target_age_ms = nan would never call a target stale."""
+    for bad in ("mavlink.max_target_age_ms=nan", "model.watchdog_s=inf", "perception.min_clearance_px=nan",
+                "model.threads=0"):  # fmt: skip
+        rc, _, err = _cli(capsys, "config", "--check", os.devnull, "--set", bad)
+        assert rc == 2 and err.count("\n") == 1 and bad.split("=")[0] in err, err
+        rc, _, err = _cli(capsys, "run", "--source", "x.mp4", "--set", bad)
+        assert rc == 2 and bad.split("=")[0] in err, err
+    conf = tmp_path / "c.toml"
+    conf.write_text("[mavlink]\nmax_target_age_ms = nan\n")  # TOML has nan and inf literals too
+    rc, _, err = _cli(capsys, "config", "--check", str(conf))
+    assert rc == 2 and "mavlink.max_target_age_ms" in err and "finite" in err

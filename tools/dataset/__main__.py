@@ -208,10 +208,9 @@ def cmd_videos(args: argparse.Namespace) -> int:
     from .videos import FlightOptions, pick_sites, read_sites, render_videos
 
     labels, features, survey, terrain = _options(args)
+    sites = read_sites(args.sites) if args.sites is not None else None  # a bad file fails before the scene
     scene = _single_scene(args, labels, features, survey, terrain)
-    if args.sites is not None:
-        sites = read_sites(args.sites)
-    else:
+    if sites is None:
         sites = pick_sites(scene, args.count, args.radius, args.seed, args.safe_level)
     flight = FlightOptions(
         seconds=args.seconds,

@@ -161,7 +161,7 @@ def read_sites(path: Path) -> list[Site]:
     try:
         with open(path, newline="") as fh:
             rows = list(csv.DictReader(fh))
-        return [
+        sites = [
             Site(
                 r["name"],
                 float(r["x"]),
@@ -176,6 +176,9 @@ def read_sites(path: Path) -> list[Site]:
         ]
     except (KeyError, ValueError) as exc:
         raise ValueError(f"{path}: not a sites CSV from `sites` ({exc})") from exc
+    if not sites:
+        raise ValueError(f"{path}: lists no sites (write one with `python -m tools.dataset sites`)")
+    return sites
 
 
 def flight_cameras(
