@@ -279,12 +279,12 @@ class Service:
 
     def _build_target(self, out: Outgoing) -> Any:
         t = out.target
+        # time_usec is always the frame's capture time on our monotonic clock: one clock, monotonic
+        # across TIMESYNC resamples and autopilot reboots. ArduPilot jitter-corrects it and uses it for
+        # freshness only; PX4 maps it through its own TIMESYNC offset (learned from our replies).
+        time_usec = out.t_ns // 1000
         if t.form == "local_ned":
-            # PX4 maps time_usec through its own TIMESYNC offset (from our replies to its requests), so it
-            # must be our monotonic clock: an autopilot-clock stamp would be shifted by the offset twice
-            return mm.landing_target_local_ned(out.t_ns // 1000, t.position, t.distance, t.angle_x, t.angle_y)
-        remote = self.timesync.to_remote_us(out.t_ns)
-        time_usec = remote if remote is not None and remote > 0 else out.t_ns // 1000
+            return mm.landing_target_local_ned(time_usec, t.position, t.distance, t.angle_x, t.angle_y)
         return mm.landing_target_angles(time_usec, t.frame, t.angle_x, t.angle_y, t.distance)
 
     async def _tx_task(self) -> None:

@@ -19,7 +19,6 @@ from payload import geometry as g
 from payload.mavlink.messages import TELEMETRY_MESSAGES
 
 TOL = math.radians(1.5)
-SYNC_ERR_US = 10_000
 U = (SAFE_BOX[0] + SAFE_BOX[2]) / 2
 V = (SAFE_BOX[1] + SAFE_BOX[3]) / 2
 
@@ -57,14 +56,13 @@ def test_landing_target_stream_from_a_video(fc, tmp_path):
         assert abs(m.angle_x - ax) < TOL and abs(m.angle_y - ay) < TOL
         assert m.angle_x > 0 and m.angle_y < 0  # right of and above the image centre
         assert m.distance == pytest.approx(12.0 / math.cos(math.hypot(m.angle_x, m.angle_y)), rel=0.02)
-    # time_usec is the frame's capture time on the autopilot clock (TIMESYNC converged): not from the
-    # future (beyond the clock estimate's error: the simulated FC polls its socket every 5 ms, which
-    # skews the TIMESYNC offset by up to a few ms), younger than the staleness limit on arrival, and
-    # advancing in whole frame periods
-    synced = [r for r in lts if r.msg.time_usec < 10**11]
+    # time_usec is the frame's capture time on the companion's monotonic clock (the same process clock
+    # as the simulated FC's arrival stamps here): not from the future, younger than the staleness limit
+    # on arrival (plus the FC's 5 ms socket polling), and advancing in whole frame periods
+    synced = list(lts)
     assert len(synced) >= 10
     for r in synced:
-        assert -SYNC_ERR_US <= r.fc_us - r.msg.time_usec < 250_000 + 20_000
+        assert 0 <= r.t * 1e6 - r.msg.time_usec < 250_000 + 20_000
     steps = np.diff([r.msg.time_usec for r in synced]) / 50_000.0  # in frame periods of the 20 fps file
     assert np.all(steps > 0)  # strictly increasing: one message per captured frame
     # mostly whole periods (a frame dropped before inference is a step of 2); the capture thread's
@@ -116,9 +114,10 @@ def test_autopilot_reboot_rerequests_rates(fc):
         assert {int(r.msg.param1) for r in again} >= set(TELEMETRY_MESSAGES)
         got = fc.wait_for("LANDING_TARGET", count=5, since=t_reboot + 0.2, timeout=5)
         assert len(got) >= 5
-        # after the reboot the timestamps follow the autopilot's new clock again
+        # the autopilot's clock restarted, ours did not: timestamps stay on the one monotonic clock
         late = fc.wait_for("LANDING_TARGET", count=5, since=time.monotonic() + 1.5, timeout=5)
-        assert all(-SYNC_ERR_US <= r.fc_us - r.msg.time_usec < 300_000 for r in late)
+        assert late and all(0 <= r.t * 1e6 - r.msg.time_usec < 300_000 for r in late)
+        assert min(r.msg.time_usec for r in late) > max(r.msg.time_usec for r in got)
 
 
 def test_link_drop_and_return_resumes_sending(fc):
