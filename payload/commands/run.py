@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import os
 from pathlib import Path
 
 from payload.config import Config, load_config, parse_override
@@ -60,8 +61,25 @@ def model_path(cfg: Config) -> Path:
 
     path = Path(cfg.model.path) if cfg.model.path else default_model()
     if not path.is_file():
-        raise ModelError(f"model {path} not found (set model.path or --model)")
+        what = "is a folder, not a .tflite file" if path.is_dir() else "not found"
+        raise ModelError(f"model {path} {what} (set model.path or --model)")
     return path
+
+
+def check_model(path: Path) -> None:
+    """A corrupt model or one the pipeline cannot feed stops start-up (exit 2), not the running service."""
+    from payload.model.backend import TensorSpec
+    from payload.model.reader import load_model
+    from payload.perception.preprocess import check_input_spec
+
+    graph = load_model(path, validate=False)  # ops numpy lacks may still run on LiteRT or the TPU
+    if len(graph.inputs) != 1:
+        raise ModelError(f"model {path} has {len(graph.inputs)} inputs; the pipeline needs exactly one")
+    t = graph.input_tensors()[0]
+    try:
+        check_input_spec(TensorSpec(t.name, tuple(t.shape), t.dtype, 0.0, 0))
+    except ModelError as exc:
+        raise ModelError(f"model {path}: {exc}") from None
 
 
 def recipes_for(cfg: Config, path: Path) -> list:
@@ -77,6 +95,9 @@ def main(args: argparse.Namespace) -> int:
         logging.getLogger("payload").setLevel(logging.INFO)
     cfg = build_config(args)
     path = model_path(cfg)
+    check_model(path)
+    if getattr(args, "verbose", 0) == 0:  # FFmpeg's own lines on every camera retry; -v keeps them
+        os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
     from payload.model.metadata import load_metadata
     from payload.perception.pipeline import settings_from_config
     from payload.service.app import Service

@@ -111,12 +111,19 @@ def main(args: argparse.Namespace) -> int:
     backend, meta, mpath = open_model(cfg)
     results: list[VideoResult] = []
     failures: list[dict[str, str]] = []
+    interrupted = False
     try:
         for i, entry in enumerate(entries, 1):
             label = f"[{i}/{len(entries)}] {entry.video.name} "
             progress = Progress(0, label)
             try:
                 r = validate_video(entry, backend, meta, cfg, args.max_frames, progress)
+            except KeyboardInterrupt:  # report and save the videos already finished
+                progress.close()
+                if not results:
+                    raise
+                interrupted = True
+                break
             except PayloadError as exc:
                 progress.close()
                 failures.append({"video": str(entry.video), "error": str(exc)})
@@ -140,9 +147,19 @@ def main(args: argparse.Namespace) -> int:
     if args.csv:
         write_csv(Path(args.csv), results)
     if args.json:
-        write_json(Path(args.json), to_json(results, failures, acc, table, str(mpath)))
+        write_json(Path(args.json), {**to_json(results, failures, acc, table, str(mpath)),
+                                     "interrupted": interrupted})  # fmt: skip
     if args.plot:
         plot(Path(args.plot), acc)
+    if interrupted:
+        saved = [f"{flag} {out}" for flag, out in (("--csv", args.csv), ("--json", args.json),
+                                                   ("--plot", args.plot)) if out]  # fmt: skip
+        print(
+            f"payload validate: interrupted after {len(results)} of {len(entries)} videos; the results "
+            f"above{' and ' + ', '.join(saved) if saved else ''} cover those videos only",
+            file=sys.stderr,
+        )
+        return 130
     return 0
 
 

@@ -208,3 +208,26 @@ def test_unwritable_output_fails_before_any_video_runs(tmp_path, make_video, fak
         assert rc == 2 and err.count("\n") == 1 and err.startswith(f"payload validate: error: {flag} "), err
         assert needle in err
     assert fake_model == [] and not other.exists()
+
+
+def test_ctrl_c_reports_and_saves_the_videos_already_finished(
+    tmp_path, make_video, monkeypatch, fake_backend, capsys
+):
+    class Interrupted(fake_backend):
+        def infer(self, frame):
+            if self.calls == 8:  # during the second video (6 frames each)
+                raise KeyboardInterrupt
+            return super().infer(frame)
+
+    meta = ModelMetadata(input_height=64, input_width=64, theta_safe=0.5, theta_danger=0.5)
+    monkeypatch.setattr(validate, "open_model", lambda cfg: (Interrupted(64), meta, Path("fake")))
+    rows = [(name, "safe", "safe", None) for name in ("a.avi", "b.avi", "c.avi")]
+    m = write_manifest(tmp_path, make_video, rows)
+    out_json = tmp_path / "v.json"
+    rc = cli.main(["validate", str(m), "--json", str(out_json)])
+    out, err = capsys.readouterr()
+    assert rc == 130 and "Traceback" not in err
+    assert f"interrupted after 1 of 3 videos; the results above and --json {out_json} cover" in err
+    data = json.loads(out_json.read_text())
+    assert data["interrupted"] is True and [Path(v["video"]).name for v in data["videos"]] == ["a.avi"]
+    assert "a.avi" in out

@@ -179,3 +179,27 @@ def test_non_finite_numbers_and_zero_threads_are_config_errors(tmp_path, capsys)
     conf.write_text("[mavlink]\nmax_target_age_ms = nan\n")  # TOML has nan and inf literals too
     rc, _, err = _cli(capsys, "config", "--check", str(conf))
     assert rc == 2 and "mavlink.max_target_age_ms" in err and "finite" in err
+
+
+def test_unusable_model_stops_start_up_with_one_line(tmp_path, capsys, monkeypatch):
+    """Not a running service whose worker fails forever (corrupt) or dies with exit 1 (float input)."""
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "model"))
+    from tflite_builder import TensorSpec, single_op_model
+
+    fixture = Path(__file__).resolve().parents[1] / "fixtures" / "models" / "unet_3stage.tflite"
+    corrupt = tmp_path / "corrupt.tflite"
+    corrupt.write_bytes(fixture.read_bytes()[:5000])
+    floaty = tmp_path / "float.tflite"
+    floaty.write_bytes(single_op_model("LOGISTIC", [TensorSpec("x", (1, 32, 32, 1), "float32")],
+                                       [TensorSpec("y", (1, 32, 32, 1), "float32")]))  # fmt: skip
+    import payload.service.app
+
+    def never(*args, **kwargs):
+        raise AssertionError("the service started with an unusable model")
+
+    monkeypatch.setattr(payload.service.app, "Service", never)
+    for model, needle in ((corrupt, "corrupt or truncated"), (floaty, "expected 8-bit"),
+                          (tmp_path, "is a folder")):  # fmt: skip
+        rc, _, err = _cli(capsys, "run", "--source", "x.mp4", "--model", str(model))
+        assert rc == 2 and err.count("\n") == 1 and err.startswith(f"payload run: error: model {model}")
+        assert needle in err, err

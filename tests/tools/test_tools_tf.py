@@ -155,3 +155,25 @@ def test_train_resume_convert_pipeline(tmp_path):
     assert 0.0 <= checks["test_split"]["int8_vs_float"] <= 1.0 and checks["test_split"]["images"] == 2
     assert checks["edgetpu"]["first_cpu_op"] == "SOFTMAX"
     assert "trained on 32x32 crops" in meta.extra["note"]
+
+
+def test_concat_range_equalization_is_float_exact_and_balances_ranges():
+    import keras
+
+    from tools.model.equalize import equalize_concat_ranges, max_output_change
+
+    model = build_unet(preset("3stage", height=32, width=32, alpha=0.1), seed=7)
+    for tag in ("up0", "up1"):  # make the upsampled path 40x wider than the skip, as training did
+        layer = model.get_layer(f"{tag}_tconv")
+        k, b = layer.get_weights()
+        layer.set_weights([k * 40, b * 40])
+    x = np.stack([im[..., None] / np.float32(255) for im in structured_images(4, 32, 32, seed=8)])
+    before = np.asarray(model(x))
+    factors = equalize_concat_ranges(model, x)
+    assert max_output_change(before, np.asarray(model(x))) < 1e-4
+    assert set(factors) == {"up0", "up1", "up2"} and factors["up0"] > 5 and factors["up1"] > 1
+    probe = keras.Model(
+        model.inputs, [model.get_layer("up0_tconv").output, model.get_layer("down0_prelu2").output]
+    )
+    up, skip = probe(x)
+    assert float(np.max(np.abs(up))) == pytest.approx(float(np.max(np.abs(skip))), rel=1e-3)

@@ -84,6 +84,7 @@ def convert(
     theta_danger: float = PAPER_THETA_DANGER,
     name: str | None = None,
     command: str = "",
+    equalize: bool = True,
 ) -> dict[str, Any]:
     """Convert, write .tflite + .json, verify; returns the metadata's `extra` (checks included)."""
     import keras
@@ -102,6 +103,14 @@ def convert(
     rep_split = "representative" if any(s.split == "representative" for s in all_samples) else "train"
     rep = ds.spread(ds.split(all_samples, rep_split), representative_count)
     rep_images, _ = load_images(rep, height, width)
+    factors: dict[str, float] = {}
+    if equalize:
+        from tools.model.equalize import equalize_concat_ranges
+
+        probe = np.stack(
+            [im.astype(np.float32) * np.float32(scale) + np.float32(offset) for im in rep_images[:8]]
+        )
+        factors = equalize_concat_ranges(model, probe[..., None])
     flatbuffer = quantize_keras(model, representative_from_images(rep_images, scale, offset))
 
     classes = ("danger", "safe") if model.outputs[0].shape[-1] == 2 else ("safe",)
@@ -111,6 +120,7 @@ def convert(
         "training_data": training.get("data"),
         "metrics": dict(training.get("metrics") or {}),
         "converted_at": [height, width],
+        "concat_range_equalization": factors or None,
         "trained_at": training.get("crop"),
         "representative": (
             f"{len(rep)} images of split '{rep_split}' of {_names(data_dir)} plus a 0..255 ramp"
@@ -209,6 +219,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--theta-safe", type=float, default=PAPER_THETA_SAFE)
     p.add_argument("--theta-danger", type=float, default=PAPER_THETA_DANGER)
     p.add_argument("--name", help="model name in the metadata (default: output file stem)")
+    p.add_argument(
+        "--no-equalize",
+        action="store_true",
+        help="skip the float-exact concat range equalization (tools.model.equalize)",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -232,6 +247,7 @@ def main(args: argparse.Namespace) -> int:
             theta_danger=args.theta_danger,
             name=args.name,
             command=command_line("python -m tools.model convert", args.argv),
+            equalize=not args.no_equalize,
         )
     except ds.DatasetError as exc:
         raise SystemExit(f"convert: error: {exc}") from None
