@@ -262,7 +262,8 @@ def main(args: argparse.Namespace) -> int:
             saved = [f"{flag} {path}" for flag, path in outputs if path]
             print(
                 f"payload replay: interrupted after {exc.summary['frames']} frames"
-                + (f"; {' and '.join(saved)} hold those frames" if saved else ""),
+                + (f"; {' and '.join(saved)} {'hold' if len(saved) > 1 else 'holds'} those frames"
+                   if saved else ""),
                 file=sys.stderr,
             )
             return 130

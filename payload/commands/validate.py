@@ -95,6 +95,11 @@ def validate_video(
     with VideoReader(entry.video) as reader:
         progress.total = min(reader.info.frame_count, max_frames or reader.info.frame_count)
         run_video(reader, backend, perception.preprocess, on_result, max_frames=max_frames)
+    declared = reader.info.frame_count
+    if 0 < frames[0] < declared and (max_frames is None or frames[0] < max_frames):
+        progress.close()
+        print(f"warning: video {entry.video} ended after {frames[0]} of the {declared} frames its header "
+              "declares (truncated or corrupt?); its prediction covers the frames read", file=sys.stderr)
     return VideoResult(entry, frames[0], configured.vote.prediction, sweep.predictions())
 
 

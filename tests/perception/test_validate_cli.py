@@ -231,3 +231,15 @@ def test_ctrl_c_reports_and_saves_the_videos_already_finished(
     data = json.loads(out_json.read_text())
     assert data["interrupted"] is True and [Path(v["video"]).name for v in data["videos"]] == ["a.avi"]
     assert "a.avi" in out
+
+
+def test_truncated_video_is_validated_with_a_warning(tmp_path, make_video, fake_model, capsys):
+    video = make_video("full.avi", "safe", n=30)
+    (tmp_path / "cut.avi").write_bytes(video.read_bytes()[: video.stat().st_size // 2])
+    m = tmp_path / "m.csv"
+    m.write_text("video,label\ncut.avi,safe\nfull.avi,safe\n")
+    rc = cli.main(["validate", str(m)])
+    _, err = capsys.readouterr()
+    assert rc == 0, err
+    warnings = [line for line in err.splitlines() if line.startswith("warning: ")]
+    assert len(warnings) == 1 and "cut.avi ended after" in warnings[0] and "of the 30 frames" in warnings[0]
