@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from payload.model.backend import Backend, InferenceResult
@@ -161,6 +162,10 @@ def run_video(
             while to_post.get() is not _END:  # drain so the inference loop never blocks
                 pass
 
+    # The stages already run in parallel; OpenCV's own worker pool would compete with the invoke for
+    # the cores (measured on 2 cores: replay/bare-invoke ratio 0.946 with the pool, 0.958 without).
+    cv_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
     t_start = time.perf_counter()
     reader_thread = threading.Thread(target=read, name="payload-decode", daemon=True)
     post_thread = threading.Thread(target=post, name="payload-post", daemon=True)
@@ -186,6 +191,7 @@ def run_video(
         post_thread.join()
         stop.set()
         reader_thread.join(timeout=5.0)
+        cv2.setNumThreads(cv_threads)
     stats.wall_s = time.perf_counter() - t_start
     if errors:
         raise errors[0]
