@@ -36,6 +36,7 @@ from payload.perception.validation import (
     SweepEvaluator,
     VideoResult,
     accuracy,
+    format_paper_table,
     format_table,
     load_manifest,
     v1_v2,
@@ -184,6 +185,11 @@ def print_report(results: list[VideoResult], failures: list[dict[str, str]], tab
         f"configured settings: accuracy {correct / len(results):.3f} ({correct}/{len(results)})\n"
     )
     print(format_table(table))
+    combo = {(False, False): "raw", (True, False): "E1", (False, True): "E2", (True, True): "E1+E2"}[
+        (bool(cfg.perception.e1), bool(cfg.perception.e2))
+    ]
+    print()
+    print(format_paper_table(meta.extra.get("metrics", {}) or {}, table, combo))
 
 
 def write_csv(path: Path, results: list[VideoResult]) -> None:

@@ -28,6 +28,7 @@ import dataclasses
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -212,3 +213,31 @@ def format_table(summary: dict[str, dict[str, float]]) -> str:
     for combo, row in summary.items():
         lines.append(f"{combo:<16} {row['v1']:>12.3f} {row['v2']:>13.3f} {row['best_theta_safe']:>8.1f}")
     return "\n".join(lines)
+
+
+# The paper's best U-Net (Springer, Gudmundsson, Kyas 2025, results table): for comparison only.
+PAPER_RESULTS = {"train_accuracy": 0.667, "test_accuracy": 0.815, "train_loss": 0.613, "test_loss": 0.373,
+                 "v1": 0.778, "v2": 0.833}  # fmt: skip
+
+
+def format_paper_table(metrics: dict[str, Any], summary: dict[str, dict[str, float]], combo: str) -> str:
+    """The paper's results-table layout: the model's training/testing accuracy and loss (from its
+    metadata, where the training tools recorded them) beside V1/V2 of `combo` measured here."""
+    row = summary.get(combo, {})
+    ours = {**metrics, "v1": row.get("v1"), "v2": row.get("v2")}
+    keys = ("train_accuracy", "test_accuracy", "train_loss", "test_loss", "v1", "v2")
+    heads = ("train acc", "test acc", "train loss", "test loss", "V1", "V2")
+
+    def line(name: str, values: dict[str, Any]) -> str:
+        cells = [
+            f"{values[k]:>{len(h)}.3f}" if isinstance(values.get(k), int | float) else f"{'-':>{len(h)}}"
+            for k, h in zip(keys, heads, strict=True)
+        ]
+        return f"{name:<12} " + " ".join(cells)
+
+    return "\n".join([
+        f"{'':<12} " + " ".join(heads),
+        line("this model", ours),
+        line("paper", PAPER_RESULTS),
+        f"(V1/V2 here with {combo}; accuracy and loss as recorded in the model's metadata)",
+    ])  # fmt: skip

@@ -243,3 +243,15 @@ def test_truncated_video_is_validated_with_a_warning(tmp_path, make_video, fake_
     assert rc == 0, err
     warnings = [line for line in err.splitlines() if line.startswith("warning: ")]
     assert len(warnings) == 1 and "cut.avi ended after" in warnings[0] and "of the 30 frames" in warnings[0]
+
+
+def test_paper_table_puts_model_metrics_beside_v1_v2():
+    from payload.perception.validation import PAPER_RESULTS, format_paper_table
+
+    summary = {"E1+E2": {"v1": 0.5, "v2": 0.75, "best_theta_safe": 0.3}}
+    text = format_paper_table({"test_accuracy": 0.9, "test_loss": 0.25}, summary, "E1+E2")
+    ours, paper = text.splitlines()[1:3]
+    assert ours.split()[2:] == ["-", "0.900", "-", "0.250", "0.500", "0.750"]
+    assert paper.split()[1:] == [f"{PAPER_RESULTS[k]:.3f}" for k in
+                                 ("train_accuracy", "test_accuracy", "train_loss", "test_loss", "v1", "v2")]
+    assert "E1+E2" in text.splitlines()[-1]
