@@ -65,7 +65,10 @@ class BackendSpec:
 
 def _worker_main(recipe: BackendRecipe, conn: Any) -> None:
     """Child process: open the backend, then answer one input per request until told to stop."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when we stop
+    # the parent decides when we stop (a SIGTERM to the whole process group, as systemd and
+    # `timeout` send, must not look like a crash); a dead parent closes the pipe, which ends us
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:
         backend = recipe.open()
     except BaseException as exc:
