@@ -214,6 +214,24 @@ _CHOICES = {
 }
 
 
+def validate_perception(p: PerceptionConfig) -> None:
+    """Range checks of the [perception] section (also used where a section is built in code)."""
+    for name in ("theta_safe", "theta_danger"):
+        v = getattr(p, name)
+        if not (v < 0 or 0.0 <= v <= 1.0):
+            raise ConfigError(
+                f"config key perception.{name}: {v} is outside [0, 1] (negative: model default)"
+            )
+    if not 0.0 <= p.e1_threshold < 1.0:
+        raise ConfigError(f"config key perception.e1_threshold: {p.e1_threshold} must be in [0, 1)")
+    if p.e1_kernel < 1 or p.e1_kernel % 2 == 0:
+        raise ConfigError(f"config key perception.e1_kernel: {p.e1_kernel} must be an odd number >= 1")
+    if p.e2_history < 1:
+        raise ConfigError(f"config key perception.e2_history: {p.e2_history} must be >= 1")
+    if p.square <= 0:
+        raise ConfigError(f"config key perception.square: {p.square} must be > 0")
+
+
 def validate(cfg: Config) -> None:
     """Range and choice checks that types alone do not catch."""
     for dotted, choices in _CHOICES.items():
@@ -221,19 +239,7 @@ def validate(cfg: Config) -> None:
         value = getattr(getattr(cfg, sec), key)
         if value not in choices:
             raise ConfigError(f"config key {dotted}: {value!r} is not one of {', '.join(choices)}")
-    p = cfg.perception
-    for name in ("theta_safe", "theta_danger"):
-        v = getattr(p, name)
-        if not (v < 0 or 0.0 <= v <= 1.0):
-            raise ConfigError(
-                f"config key perception.{name}: {v} is outside [0, 1] (negative: model default)"
-            )
-    if p.e1_kernel < 1 or p.e1_kernel % 2 == 0:
-        raise ConfigError(f"config key perception.e1_kernel: {p.e1_kernel} must be an odd number >= 1")
-    if p.e2_history < 1:
-        raise ConfigError(f"config key perception.e2_history: {p.e2_history} must be >= 1")
-    if p.square <= 0:
-        raise ConfigError(f"config key perception.square: {p.square} must be > 0")
+    validate_perception(cfg.perception)
     if cfg.model.watchdog_s <= 0:
         raise ConfigError(f"config key model.watchdog_s: {cfg.model.watchdog_s} must be > 0")
     if cfg.mavlink.max_target_age_ms <= 0:

@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from payload.config import PerceptionConfig
-from payload.errors import ConfigError, InputError, ModelError
+from payload.config import PerceptionConfig, validate_perception
+from payload.errors import InputError, ModelError
 from payload.model.backend import InferenceResult, TensorSpec
 from payload.model.metadata import ModelMetadata
 from payload.perception import landing, masks, preprocess, probabilities, verdict
@@ -83,14 +83,7 @@ def settings_from_config(cfg: PerceptionConfig, meta: ModelMetadata) -> PostSett
                 raise ModelError(f"model metadata {name} {v} is outside [0, 1]; fix the model's .json")
     else:
         ts, td = masks.resolve_thresholds(cfg.theta_safe, cfg.theta_danger, meta.theta_safe)
-    if not 0.0 <= cfg.e1_threshold < 1.0:
-        raise ConfigError(f"config key perception.e1_threshold: {cfg.e1_threshold} must be in [0, 1)")
-    if cfg.e1_kernel < 1 or cfg.e1_kernel % 2 == 0:
-        raise ConfigError(f"config key perception.e1_kernel: {cfg.e1_kernel} must be an odd number >= 1")
-    if cfg.e2_history < 1:
-        raise ConfigError(f"config key perception.e2_history: {cfg.e2_history} must be >= 1")
-    if cfg.square <= 0:
-        raise ConfigError(f"config key perception.square: {cfg.square} must be > 0")
+    validate_perception(cfg)
     return PostSettings(
         float(ts), float(td), cfg.e1, cfg.e1_kernel, cfg.e1_threshold, cfg.e2, cfg.e2_history, cfg.square
     )

@@ -20,7 +20,7 @@ from tools.model.unet import HEADS, PRESETS, UNetSpec, build_unet, count_macs, c
 def spec_from_args(name: str, args: argparse.Namespace) -> UNetSpec:
     """A preset with the command line's variant options applied."""
     overrides: dict[str, Any] = {}
-    if args.size:
+    if getattr(args, "size", None):  # `train` has --crop instead
         overrides.update(height=args.size[0], width=args.size[1])
     if args.bridge is not None:
         overrides["bridge"] = args.bridge

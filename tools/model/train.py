@@ -27,8 +27,9 @@ from pathlib import Path
 from typing import Any
 
 from tools.model import samples as ds
+from tools.model.build import spec_from_args
 from tools.model.meta import INPUT_OFFSET, INPUT_SCALE, command_line, tool_versions
-from tools.model.unet import HEADS, PRESETS, UNetSpec, preset
+from tools.model.unet import HEADS, PRESETS, UNetSpec
 
 
 @dataclass(frozen=True)
@@ -355,15 +356,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    overrides: dict[str, Any] = {}
-    if args.bridge is not None:
-        overrides["bridge"] = args.bridge
-    if args.head is not None:
-        overrides["head"] = args.head
-    if args.alpha is not None:
-        overrides["alpha"] = args.alpha
     try:
-        spec = preset(args.preset, multiplier=args.width_multiplier, **overrides)
+        spec = spec_from_args(args.preset, args)
         UNetSpec(**{**asdict(spec), "height": args.crop, "width": args.crop})
     except ValueError as exc:
         print(f"train: error: {exc}")
