@@ -17,6 +17,8 @@ from .scene import LabelledScene, SurveyOptions, SurveySlices, procedural_scene
 from .terrain import TerrainOptions
 
 PROG = "python -m tools.dataset"
+REAL_LABELS = Path(__file__).resolve().parent.parent / "realdata" / "labels"
+REAL_DATA = Path(__file__).resolve().parent.parent.parent.parent / "shared" / "data" / "real"
 
 
 def _fmt() -> type[argparse.HelpFormatter]:
@@ -164,11 +166,76 @@ def cmd_build(args: argparse.Namespace) -> int:
         safe_level=args.safe_level,
         camera=cam,
         photometric=AugmentOptions(),
+        camera_effects=args.camera_effects,
+        min_hit_fraction=args.min_hit_fraction,
     )
     command = f"{PROG} {shlex.join(sys.argv[1:])}"
     rows = build(args.out, scene_plan(args, args.count, args.images_per_scene), opts, command, args.workers)
     safe = sum(r["safe_fraction"] for r in rows) / len(rows)
     print(f"wrote {len(rows)} image/mask pairs to {args.out} (mean safe fraction {safe:.2f})")
+    return 0
+
+
+def _add_ortho_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "labels",
+        nargs="*",
+        type=Path,
+        default=[REAL_LABELS],
+        metavar="LABELS",
+        help="label JSON files or folders of them",
+    )
+    p.add_argument(
+        "--data-root",
+        type=Path,
+        default=REAL_DATA,
+        help="folder the label files' image paths are relative to",
+    )
+
+
+def _label_files(args: argparse.Namespace, split: str) -> list:
+    from .ortho import load_labels
+
+    files: list[Path] = []
+    for item in args.labels:
+        files.extend(sorted(item.glob("*.json")) if item.is_dir() else [item])
+    labels = [load_labels(f, args.data_root) for f in files]
+    chosen = [lab for lab in labels if lab.split == split]
+    if not chosen:
+        raise ValueError(f"no label file of split '{split}' among {len(files)} given")
+    return chosen
+
+
+def cmd_ortho(args: argparse.Namespace) -> int:
+    from .ortho_data import OrthoBuildOptions, build_ortho
+
+    opts = OrthoBuildOptions(
+        count=args.count,
+        seed=args.seed,
+        max_upsample=args.max_upsample,
+        max_gsd_m=args.max_gsd,
+        max_deflection_deg=args.max_deflection,
+        test_fraction=args.test_fraction,
+    )
+    scenes = _label_files(args, args.split)
+    rows = build_ortho(args.out, scenes, opts, f"{PROG} {shlex.join(sys.argv[1:])}")
+    safe = sum(r["safe_fraction"] for r in rows) / len(rows)
+    print(f"wrote {len(rows)} pairs from {len(scenes)} images to {args.out} (mean safe fraction {safe:.2f})")
+    return 0
+
+
+def cmd_realval(args: argparse.Namespace) -> int:
+    from .ortho_data import ValidationOptions, render_validation
+    from .videos import FlightOptions
+
+    opts = ValidationOptions(
+        flight=FlightOptions(seconds=args.seconds, fps=args.fps),
+        max_upsample=args.max_upsample,
+        seed=args.seed,
+    )
+    scenes = _label_files(args, "validation")
+    manifest = render_validation(args.out, scenes, opts, f"{PROG} {shlex.join(sys.argv[1:])}")
+    print(f"wrote {manifest} ({sum(len(s.sites) for s in scenes)} flights from {len(scenes)} images)")
     return 0
 
 
@@ -282,9 +349,50 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-deflection", type=float, default=45.0, help="largest angle from nadir, degrees")
     p.add_argument("--no-augment", action="store_true", help="no brightness/contrast/blur/noise augmentation")
     p.add_argument("--workers", type=int, default=2, help="render processes (the scene is shared by fork)")
+    p.add_argument(
+        "--camera-effects",
+        action="store_true",
+        help="instead of the plain photometric augmentation: random colour-to-grey weights and a real "
+        "camera's effects (exposure, vignetting, haze, cloud shadows, defocus/motion blur, noise, JPEG)",
+    )
+    p.add_argument(
+        "--min-hit-fraction",
+        type=float,
+        default=0.0,
+        help="redraw a camera whose view sees less than this share of terrain (surveys: no sky)",
+    )
     _add_camera_args(p, 512, 512)
     _add_scene_args(p)
     p.set_defaults(func=cmd_build)
+
+    p = sub.add_parser(
+        "ortho",
+        formatter_class=_fmt(),
+        help="render an image/mask data set from hand-labelled real orthophotos (label JSON files)",
+    )
+    _add_ortho_args(p)
+    p.add_argument("--out", type=Path, required=True, help="output folder (images/, masks/, index.csv)")
+    p.add_argument("--count", type=int, default=1000, help="number of image/mask pairs")
+    p.add_argument("--seed", type=int, default=0, help="seed of everything random")
+    p.add_argument("--split", choices=("train", "validation"), default="train", help="split to use")
+    p.add_argument("--max-upsample", type=float, default=2.0, help="camera px vs image px, finest")
+    p.add_argument("--max-gsd", type=float, default=0.3, help="coarsest ground resolution, m/px")
+    p.add_argument("--max-deflection", type=float, default=40.0, help="largest angle from nadir, degrees")
+    p.add_argument("--test-fraction", type=float, default=0.1, help="share of images in the test split")
+    p.set_defaults(func=cmd_ortho)
+
+    p = sub.add_parser(
+        "realval",
+        formatter_class=_fmt(),
+        help="render the real-imagery validation flights (one per labelled site) + manifest.csv",
+    )
+    _add_ortho_args(p)
+    p.add_argument("--out", type=Path, required=True, help="output folder (MP4s, manifest.csv, sites.csv)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the flight paths")
+    p.add_argument("--seconds", type=float, default=10.0, help="flight length, s")
+    p.add_argument("--fps", type=float, default=10.0, help="frames per second")
+    p.add_argument("--max-upsample", type=float, default=1.5, help="camera px vs image px, finest")
+    p.set_defaults(func=cmd_realval)
 
     p = sub.add_parser("label", formatter_class=_fmt(), help="write labelled survey points (npz)")
     p.add_argument("survey", type=Path, metavar="SURVEY", help="LAS/LAZ/PLY/OBJ survey")

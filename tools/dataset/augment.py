@@ -51,3 +51,81 @@ def photometric(image: np.ndarray, rng: np.random.Generator, opts: AugmentOption
 def to_uint8(image: np.ndarray) -> np.ndarray:
     """[0, 1] float to 8-bit with rounding."""
     return np.clip(np.round(image * 255.0), 0, 255).astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class CameraEffects:
+    """What a real gimbal camera varies beyond the light (issue 9): colour-to-grey weights, exposure,
+    gamma, contrast, vignetting, haze, cloud shadows, defocus and motion blur, sensor noise and
+    JPEG/video compression. Each image draws once from these ranges."""
+
+    luma_prob: float = 0.4  # standard luma weights; else random channel weights
+    single_channel_prob: float = 0.1  # one channel only (filters, NIR-adapted cameras)
+    exposure: tuple[float, float] = (0.6, 1.5)
+    gamma: tuple[float, float] = (0.7, 1.4)
+    contrast: tuple[float, float] = (0.6, 1.4)
+    vignetting: tuple[float, float] = (0.0, 0.45)  # corner darkening
+    haze_prob: float = 0.3
+    haze: tuple[float, float] = (0.0, 0.35)  # blend toward a bright veil
+    cloud_shadow_prob: float = 0.3
+    defocus_prob: float = 0.4
+    defocus_sigma_px: tuple[float, float] = (0.3, 2.0)
+    motion_prob: float = 0.25
+    motion_px: tuple[float, float] = (2.0, 9.0)
+    noise_sigma: tuple[float, float] = (0.0, 0.035)
+    jpeg_prob: float = 0.6
+    jpeg_quality: tuple[int, int] = (25, 95)
+
+
+def random_gray(rgb: np.ndarray, rng: np.random.Generator, opts: CameraEffects) -> np.ndarray:
+    """RGB in [0, 1] to one channel with weights a camera, a filter or a conversion might use."""
+    u = rng.random()
+    if u < opts.luma_prob:
+        w = np.array([0.2989, 0.5870, 0.1140])
+    elif u < opts.luma_prob + opts.single_channel_prob:
+        w = np.eye(3)[rng.integers(3)]
+    else:
+        w = rng.dirichlet([2.0, 2.0, 2.0])
+    return (rgb @ w.astype(np.float32)).astype(np.float32)
+
+
+def _low_frequency(rng: np.random.Generator, shape: tuple[int, int], cells: int) -> np.ndarray:
+    small = rng.random((cells, cells)).astype(np.float32)
+    return cv2.resize(small, (shape[1], shape[0]), interpolation=cv2.INTER_CUBIC)
+
+
+def camera_effects(gray: np.ndarray, rng: np.random.Generator, opts: CameraEffects) -> np.ndarray:
+    """Apply one random draw of `opts` to a gray image in [0, 1]; returns [0, 1] float32."""
+    h, w = gray.shape
+    out = gray.astype(np.float32)
+    if rng.random() < opts.cloud_shadow_prob:
+        field = np.clip(_low_frequency(rng, (h, w), int(rng.integers(2, 5))), 0, 1)
+        out = out * (1.0 - rng.uniform(0.2, 0.5) * (field > rng.uniform(0.4, 0.7)).astype(np.float32))
+        out = cv2.GaussianBlur(out, (0, 0), 1.0)
+    out = out * rng.uniform(*opts.exposure)
+    mean = float(out.mean())
+    out = (out - mean) * rng.uniform(*opts.contrast) + mean
+    out = np.clip(out, 0.0, 1.0) ** rng.uniform(*opts.gamma)
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    r2 = ((xx - w / 2) ** 2 + (yy - h / 2) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)
+    out = out * (1.0 - rng.uniform(*opts.vignetting) * r2)
+    if rng.random() < opts.haze_prob:
+        a = rng.uniform(*opts.haze)
+        out = out * (1 - a) + a * rng.uniform(0.7, 1.0)
+    if rng.random() < opts.defocus_prob:
+        out = cv2.GaussianBlur(out, (0, 0), float(rng.uniform(*opts.defocus_sigma_px)))
+    if rng.random() < opts.motion_prob:
+        n = round(rng.uniform(*opts.motion_px)) | 1
+        k = np.zeros((n, n), np.float32)
+        k[n // 2, :] = 1.0 / n
+        rot = cv2.getRotationMatrix2D((n / 2 - 0.5, n / 2 - 0.5), float(rng.uniform(0, 180)), 1.0)
+        k = cv2.warpAffine(k, rot, (n, n))
+        out = cv2.filter2D(out, -1, k / max(float(k.sum()), 1e-6))
+    out = out + rng.normal(0.0, rng.uniform(*opts.noise_sigma), out.shape).astype(np.float32)
+    out = np.clip(out, 0.0, 1.0)
+    if rng.random() < opts.jpeg_prob:
+        q = int(rng.integers(opts.jpeg_quality[0], opts.jpeg_quality[1] + 1))
+        ok, buf = cv2.imencode(".jpg", to_uint8(out), [cv2.IMWRITE_JPEG_QUALITY, q])
+        if ok:
+            out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE).astype(np.float32) / 255.0
+    return out

@@ -13,7 +13,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .augment import AugmentOptions, photometric, sample_lighting, to_uint8
+from .augment import (
+    AugmentOptions,
+    CameraEffects,
+    camera_effects,
+    photometric,
+    random_gray,
+    sample_lighting,
+    to_uint8,
+)
 from .camera import Camera, CameraOptions, camera_from_target
 from .progress import progress
 from .render import Renderer
@@ -35,6 +43,9 @@ class BuildOptions:
     contact_columns: int = 8
     camera: CameraOptions = field(default_factory=CameraOptions)
     photometric: AugmentOptions = field(default_factory=AugmentOptions)
+    camera_effects: bool = False  # random grey weights + real-camera effects instead of `photometric`
+    min_hit_fraction: float = 0.0  # redraw cameras whose view sees less terrain than this
+    effects: CameraEffects = field(default_factory=CameraEffects)
 
 
 def assign_splits(count: int, seed: int, test: float, representative: float) -> list[str]:
@@ -83,12 +94,18 @@ def render_pair(
     renderer: Renderer, scene: LabelledScene, rng: np.random.Generator, opts: BuildOptions
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """One 8-bit gray image, its 0/255 mask and the index fields (without id/split/paths)."""
-    cam, meta = sample_camera(renderer, scene, rng, opts.camera)
-    light = sample_lighting(rng, opts.photometric)
-    view = renderer.render(cam, light)
-    gray = view.gray()
-    if opts.augment:
-        gray = photometric(gray, rng, opts.photometric)
+    for _ in range(20):
+        cam, meta = sample_camera(renderer, scene, rng, opts.camera)
+        light = sample_lighting(rng, opts.photometric)
+        view = renderer.render(cam, light)
+        if view.hit.mean() >= opts.min_hit_fraction:
+            break
+    if opts.augment and opts.camera_effects:
+        gray = camera_effects(random_gray(view.color, rng, opts.effects), rng, opts.effects)
+    else:
+        gray = view.gray()
+        if opts.augment:
+            gray = photometric(gray, rng, opts.photometric)
     mask = view.mask(opts.safe_level)
     origin = scene.mesh.origin
     record = {
