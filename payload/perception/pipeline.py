@@ -158,6 +158,13 @@ class Perception:
         self._previous = None
         self._index = 0
 
+    @property
+    def history_full(self) -> bool:
+        """The E2 window holds `e2_history` frames (always True with E2 off): only then can a
+        hazard seen in one of the last frames not be missing from the decision."""
+        h = self.evaluator.history
+        return not self.settings.e2 or len(h) >= h.n
+
     def geometry(self, frame_shape: tuple[int, ...]) -> preprocess.CropGeometry:
         """The crop geometry of a source frame shape onto the model input (cached per shape)."""
         key = (int(frame_shape[0]), int(frame_shape[1]))

@@ -126,7 +126,7 @@ def test_link_drop_and_return_resumes_sending(fc):
         fc.wait_for("LANDING_TARGET", count=5, timeout=10)
         fc.drop_link(4.0)  # blocks while the autopilot is gone (heartbeat timeout is 3 s)
         sent_during = svc.health.targets_sent
-        assert svc.link_up() is False
+        assert svc.session.link_up() is False
         t_back = time.monotonic()
         got = fc.wait_for("LANDING_TARGET", count=5, since=t_back, timeout=6)
         assert len(got) >= 5

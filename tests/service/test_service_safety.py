@@ -50,8 +50,8 @@ def test_a_gimbal_that_went_quiet_gives_no_target_not_the_fixed_mount():
 
 def test_px4_local_ned_time_usec_is_our_monotonic_clock_even_with_timesync():
     svc = _service(**{"mavlink.px4_mode": "local_ned"})
-    svc.timesync.sent(1_000_000_000)
-    assert svc.timesync.on_reply(50_000_000_000, 1_000_000_000, 1_000_200_000)  # FC clock 49 s ahead
+    svc.session.timesync.sent(1_000_000_000)
+    assert svc.session.timesync.on_reply(50_000_000_000, 1_000_000_000, 1_000_200_000)  # FC clock 49 s ahead
     t_ns = 2_000_000_000
     msg = svc._build_target(Outgoing(0, t_ns, Target("local_ned", "LOCAL_NED", 0.0, 0.0, 10.0,
                                                      (1.0, 2.0, 0.0))))
@@ -74,11 +74,11 @@ class _FakeLink:
 
 def test_a_target_the_builders_refuse_is_skipped_and_the_tx_task_keeps_running():
     svc = _service(**{"mavlink.px4_mode": "local_ned"})
-    svc.link = _FakeLink()
+    svc.session.link = _FakeLink()
 
     async def scenario():
         svc._targets = asyncio.Queue(maxsize=1)
-        svc.reboot.on_heartbeat(time.monotonic())
+        svc.session.reboot.on_heartbeat(time.monotonic())
         task = asyncio.create_task(svc._tx_task())
         zero = Target("local_ned", "LOCAL_NED", 0.0, 0.0, 10.0, (0.0, 0.0, 0.0))  # refused: zero target
         good = Target("local_ned", "LOCAL_NED", 0.0, 0.0, 10.0, (1.0, 0.0, 0.0))
@@ -91,16 +91,16 @@ def test_a_target_the_builders_refuse_is_skipped_and_the_tx_task_keeps_running()
         return alive
 
     assert asyncio.run(scenario())
-    assert [m.x for m in svc.link.sent] == [1.0]
+    assert [m.x for m in svc.session.link.sent] == [1.0]
 
 
 def test_attitude_from_another_component_is_not_the_vehicle_attitude():
     svc = _service()
-    svc.link = _FakeLink()
-    svc._handle(_attitude_msg(src_comp=154, roll=0.7))  # e.g. a MAVLink gimbal reporting itself
-    assert svc.telemetry.attitude is None
-    svc._handle(_attitude_msg(src_comp=1, roll=0.1))
-    assert svc.telemetry.attitude is not None and svc.telemetry.attitude.roll == 0.1
+    svc.session.link = _FakeLink()
+    svc.session.handle(_attitude_msg(src_comp=154, roll=0.7))  # e.g. a MAVLink gimbal reporting itself
+    assert svc.session.telemetry.attitude is None
+    svc.session.handle(_attitude_msg(src_comp=1, roll=0.1))
+    assert svc.session.telemetry.attitude is not None and svc.session.telemetry.attitude.roll == 0.1
 
 
 def _all_safe_result() -> InferenceResult:
@@ -169,13 +169,13 @@ def _timesync_reply(tc1: int, ts1: int, sysid: int, compid: int):
 
 def test_only_the_autopilot_answers_our_timesync():
     svc = _service()
-    svc.link = _FakeLink()
+    svc.session.link = _FakeLink()
     ts1 = svc.clock_ns()
-    svc.timesync.sent(ts1)
-    svc._handle(_timesync_reply(999_000_000_000, ts1, sysid=255, compid=190))  # a GCS answering it
-    assert svc.timesync.offset_ns is None
-    svc._handle(_timesync_reply(5_000_000_000, ts1, sysid=1, compid=1))
-    assert svc.timesync.offset_ns is not None
+    svc.session.timesync.sent(ts1)
+    svc.session.handle(_timesync_reply(999_000_000_000, ts1, sysid=255, compid=190))  # a GCS answering it
+    assert svc.session.timesync.offset_ns is None
+    svc.session.handle(_timesync_reply(5_000_000_000, ts1, sysid=1, compid=1))
+    assert svc.session.timesync.offset_ns is not None
 
 
 def _position_msg(x: float):

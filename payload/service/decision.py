@@ -1,0 +1,97 @@
+"""The live service's decision policy: one frame's perception result + telemetry -> a target or a reason.
+
+Uncertain means no target: no landing pixel, an E2 window not yet full, a clearance in metres with
+no height, or anything `targeting.solve_target` refuses. Each change of reason is logged once and
+announced (STATUSTEXT) through the announcer.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Any
+
+from payload.config import Config
+from payload.mavlink import messages as mm
+from payload.mavlink.announce import Announcer
+from payload.mavlink.telemetry import Telemetry
+from payload.service.targeting import Target, intrinsics_for, solve_target
+
+log = logging.getLogger("payload.service")
+
+HEIGHT_MAX_AGE_NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class Outgoing:
+    """A target ready to send, with the capture time of its frame."""
+
+    frame_index: int
+    t_ns: int
+    target: Target
+
+
+class DecisionPolicy:
+    """Turns `Perception.decide` output into an `Outgoing` target or None (state: last reason)."""
+
+    def __init__(self, cfg: Config, telemetry: Telemetry, announcer: Announcer) -> None:
+        self.cfg = cfg
+        self.telemetry = telemetry
+        self.announcer = announcer
+        self.no_target_reason = ""
+        self.square_safe: bool | None = None  # the last frame's verdict on the central square
+        self._intrinsics: dict[tuple[int, int], Any] = {}
+
+    def intrinsics_for(self, shape: tuple[int, ...]) -> Any:
+        """Intrinsics for a source frame shape (config values scaled to the frames received; cached)."""
+        key = (int(shape[1]), int(shape[0]))
+        intr = self._intrinsics.get(key)
+        if intr is None:
+            from payload import geometry
+
+            cam = self.cfg.camera
+            base = intrinsics_for(cam, cam.width or key[0], cam.height or key[1])
+            intr = base if (base.width, base.height) == key else geometry.scale_intrinsics(base, *key)
+            self._intrinsics[key] = intr
+        return intr
+
+    def decide(self, frame: Any, result: Any, perception: Any, now_ns: int) -> Outgoing | None:
+        """The target for one processed frame (`frame.image`, `frame.t_ns`), or None with a reason."""
+        intr = self.intrinsics_for(frame.image.shape)
+        min_clear = None
+        m = self.cfg.perception.min_clearance_m
+        height = self.telemetry.height_m(now_ns, HEIGHT_MAX_AGE_NS)
+        if m > 0 and height is not None:
+            from payload.perception.landing import clearance_px_from_metres
+
+            min_clear = clearance_px_from_metres(m, height, intr.fx)
+        decision = perception.decide(result, frame.t_ns / 1e9, frame.image.shape, min_clear)
+        self.square_safe = bool(decision.square_safe)
+        reason = ""
+        target = None
+        if decision.landing_px is None:
+            reason = "no pixel is safe enough"
+        elif not perception.history_full:
+            reason = "E2 history not yet full"  # too few frames to trust that a hazard is not flickering
+        elif m > 0 and height is None:
+            reason = "min_clearance_m set but no height known"
+        else:
+            target, reason = solve_target(decision.landing_px, intr, self.cfg.camera, self.cfg.mavlink,
+                                          self.telemetry, frame.t_ns, now_ns)
+        if target is None:
+            self._no_target(reason, decision.landing_px is None)
+            return None
+        self.no_target_reason = ""
+        self.announcer.update("site", "ok", mm.SEVERITY["info"], "landing site found")
+        return Outgoing(frame.index, frame.t_ns, target)
+
+    def _no_target(self, reason: str, no_pixel: bool) -> None:
+        if reason != self.no_target_reason:
+            log.info("decision: no target: %s", reason)
+        self.no_target_reason = reason
+        if no_pixel:
+            self.announcer.update("site", "none", mm.SEVERITY["warning"], "no safe landing site")
+        elif reason.startswith("E2 history"):
+            pass  # a second of warm-up is not a degraded state worth a WARNING
+        else:
+            self.announcer.update("site", f"blocked:{reason}", mm.SEVERITY["warning"], f"no target: {reason}")
