@@ -49,6 +49,25 @@ class PerceptionConfig:
 
 
 @dataclass
+class FrameGateConfig:
+    """Frame-quality gate: frames the model cannot be trusted on are unsafe (benchmarks/frame_gate.py)."""
+
+    enabled: bool = True  # false only for synthetic test scenes, never in flight
+    dark_level: int = 10  # grey level at or below which a pixel counts as clipped dark
+    bright_level: int = 245  # grey level at or above which a pixel counts as clipped bright
+    max_dark_fraction: float = 0.4  # more clipped-dark pixels than this: underexposed
+    max_bright_fraction: float = 0.4  # more clipped-bright pixels than this: overexposed
+    min_contrast: float = 6.0  # grey-level standard deviation (320 px working copy)
+    min_detail: float = 0.8  # mean |Laplacian| (320 px working copy): lower is too flat or blurred
+    min_correlation: float = 0.3  # neighbour correlation: lower is pixel noise, not a scene
+    min_isotropy: float = 0.1  # min/max of the x and y gradients: lower is 1-D stripes
+    max_flat_blocks: float = 0.45  # fraction of flat 8x8 blocks (48 px at 1080p): decode damage
+    max_tear: float = 25.0  # largest row-to-row jump over the median one: a torn frame
+    frozen_s: float = 1.0  # an unchanged picture for longer than this is frozen; 0: no check
+    frozen_max_diff: float = 0.05  # mean |difference| (grey levels) that still counts as unchanged
+
+
+@dataclass
 class CameraConfig:
     """Frame source and pinhole intrinsics (of the source resolution)."""
 
@@ -90,12 +109,14 @@ class ServiceConfig:
     status_period_s: float = 10.0  # one-line status to the log
     status_file: str = ""  # machine-readable JSON status; empty: none
     statustext_min_interval_s: float = 5.0
+    stall_s: float = 2.0  # no frame judged for this long while frames arrive: HEARTBEAT CRITICAL
 
 
 @dataclass
 class Config:
     model: ModelConfig = field(default_factory=ModelConfig)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    frame_gate: FrameGateConfig = field(default_factory=FrameGateConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
     service: ServiceConfig = field(default_factory=ServiceConfig)
@@ -232,6 +253,20 @@ def validate_perception(p: PerceptionConfig) -> None:
         raise ConfigError(f"config key perception.square: {p.square} must be > 0")
 
 
+def validate_frame_gate(g: FrameGateConfig) -> None:
+    """Range checks of the [frame_gate] section."""
+    for name in ("max_dark_fraction", "max_bright_fraction", "max_flat_blocks", "min_isotropy"):
+        if not 0.0 <= getattr(g, name) <= 1.0:
+            raise ConfigError(f"config key frame_gate.{name}: {getattr(g, name)} must be in [0, 1]")
+    if not 0 <= g.dark_level < g.bright_level <= 255:
+        raise ConfigError("config keys frame_gate.dark_level / bright_level: need 0 <= dark < bright <= 255")
+    if not -1.0 <= g.min_correlation <= 1.0:
+        raise ConfigError(f"config key frame_gate.min_correlation: {g.min_correlation} must be in [-1, 1]")
+    for name in ("min_contrast", "min_detail", "max_tear", "frozen_s", "frozen_max_diff"):
+        if getattr(g, name) < 0:
+            raise ConfigError(f"config key frame_gate.{name}: {getattr(g, name)} must be >= 0")
+
+
 def validate(cfg: Config) -> None:
     """Range and choice checks that types alone do not catch."""
     for dotted, choices in _CHOICES.items():
@@ -240,11 +275,13 @@ def validate(cfg: Config) -> None:
         if value not in choices:
             raise ConfigError(f"config key {dotted}: {value!r} is not one of {', '.join(choices)}")
     validate_perception(cfg.perception)
+    validate_frame_gate(cfg.frame_gate)
     if cfg.model.watchdog_s <= 0:
         raise ConfigError(f"config key model.watchdog_s: {cfg.model.watchdog_s} must be > 0")
     if cfg.mavlink.max_target_age_ms <= 0:
         raise ConfigError("config key mavlink.max_target_age_ms: must be > 0")
-    for dotted in ("mavlink.heartbeat_hz", "mavlink.telemetry_hz", "service.status_period_s"):
+    rates = ("mavlink.heartbeat_hz", "mavlink.telemetry_hz", "service.status_period_s", "service.stall_s")
+    for dotted in rates:
         sec, key = dotted.split(".")
         if getattr(getattr(cfg, sec), key) <= 0:
             raise ConfigError(f"config key {dotted}: must be > 0")

@@ -294,7 +294,7 @@ def replay(
     progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Run the pipeline over `reader`; write --out/--report; return the summary dict."""
-    perception = Perception(meta, cfg.perception, backend.input)
+    perception = Perception(meta, cfg.perception, backend.input, cfg.frame_gate)
     info = reader.info
     writer = open_writer(Path(out), info.fps, info.width, info.height) if out else None
     total = (
@@ -309,7 +309,8 @@ def replay(
 
     def on_result(item: FrameItem, result: InferenceResult) -> None:
         d = perception.decide(
-            result, item.timestamp, item.frame.shape, preprocess_ms=item.timings_ms["preprocess"]
+            result, item.timestamp, item.frame.shape, preprocess_ms=item.timings_ms["preprocess"],
+            frame=item.frame,
         )
         timings = dict(item.timings_ms)
         timings.update(d.timings_ms)
@@ -359,6 +360,7 @@ def replay(
         "fps": round(stats.fps, 3),
         "latency_ms": percentiles(rows),
         "landing_frames": sum(r["landing_px"] is not None for r in rows),  # frames with a landing pixel
+        "gate_rejected": dict(perception.gate.rejected),  # reason -> frames the frame gate rejected
         "last_landing_px": rows[-1]["landing_px"],
         "last_clearance_px": rows[-1]["clearance_px"],
         "safety_prediction": round(final.safety_prediction, 6),
@@ -412,4 +414,8 @@ def print_summary(s: dict[str, Any]) -> None:
     else:
         last = "none in the last frame"
     print(f"landing  a landing pixel in {s['landing_frames']} of {s['frames']} frames; {last}")
+    if s["gate_rejected"]:
+        why = ", ".join(f"{k} {v}" for k, v in sorted(s["gate_rejected"].items()))
+        n = sum(s["gate_rejected"].values())
+        print(f"gate     {n} of {s['frames']} frames rejected as untrustworthy: {why}")
     print(f"verdict  safety prediction {s['safety_prediction']:.2f} -> {s['verdict'].upper()}")

@@ -4,7 +4,8 @@ Red tint: confidently dangerous pixels; orange: the other unsafe pixels after E1
 added by E1/E2); both mapped back onto the source crop. Grey lines: the crop the model
 sees. The central square: white when the frame judges the site safe, black when not. Top left: the
 running safety prediction and the video verdict so far, the square's safe fraction and the FPS.
-Green cross and circle: the landing pixel and its clearance.
+Green cross and circle: the landing pixel and its clearance. A frame the frame gate rejected says
+so and why, in place of the landing line.
 """
 
 from __future__ import annotations
@@ -63,6 +64,8 @@ def annotate(frame: np.ndarray, decision: FrameDecision, fps: float | None = Non
             f"landing ({decision.landing_px[0]:.0f}, {decision.landing_px[1]:.0f}) "
             f"clearance {decision.clearance_px:.0f} px"
         )
+    elif decision.gate_reason:
+        lines.append(f"FRAME REJECTED: {decision.gate_reason}")
     else:
         lines.append("landing: none safe enough")
     if fps is not None:

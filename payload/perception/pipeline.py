@@ -5,10 +5,13 @@ API (kept stable; the live service calls exactly this)::
     p = Perception(meta: ModelMetadata, cfg: PerceptionConfig, input_spec: TensorSpec)
     x = p.preprocess(frame)                 # uint8 BGR/BGRA/gray frame, any size -> model input
                                             # (input dtype, shape of input_spec incl. batch dim)
-    d = p.decide(result, timestamp, frame.shape, min_clearance_px=None) -> FrameDecision
+    d = p.decide(result, timestamp, frame.shape, min_clearance_px=None, frame=frame) -> FrameDecision
     p.reset()                               # new flight/video: clears E2 history, vote, hysteresis
 
-`decide` runs, in order: probabilities (P(safe), P(danger) from metadata class order) -> masks
+`decide` runs, in order: the frame-quality gate (`frame_gate`, on `frame` when given: a frame
+that fails is judged wholly unsafe, so it has no landing pixel, votes unsafe and stays in the E2
+window as unsafe; `FrameDecision.gate_reason` says why) -> probabilities (P(safe), P(danger) from
+metadata class order) -> masks
 (θs, θd; uncertain is unsafe) -> E1 box blur -> E2 temporal history -> central-square verdict and
 running safety prediction -> landing pixel. Its state (E2 window, vote, previous landing pixel)
 advances once per call, so call it once per processed frame, in order.
@@ -27,13 +30,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from payload.config import PerceptionConfig, validate_perception
+from payload.config import FrameGateConfig, PerceptionConfig, validate_perception
 from payload.errors import InputError, ModelError
 from payload.model.backend import InferenceResult, TensorSpec
 from payload.model.metadata import ModelMetadata
 from payload.perception import landing, masks, preprocess, probabilities, verdict
 from payload.perception.e1 import DEFAULT_THRESHOLD, box_blur_unsafe
 from payload.perception.e2 import TemporalHistory
+from payload.perception.frame_gate import FrameGate
 
 
 @dataclass
@@ -58,6 +62,7 @@ class FrameDecision:
     square_box: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     geometry: preprocess.CropGeometry | None = None
     danger_mask: np.ndarray | None = None  # confidently dangerous pixels (before E1/E2), for overlays
+    gate_reason: str = ""  # why the frame gate rejected this frame ("" when it passed)
 
 
 @dataclass(frozen=True)
@@ -109,12 +114,19 @@ class SiteEvaluator:
         self.vote.reset()
 
     def unsafe(
-        self, p_safe: np.ndarray, p_danger: np.ndarray, timings: dict[str, float] | None = None
+        self,
+        p_safe: np.ndarray,
+        p_danger: np.ndarray,
+        timings: dict[str, float] | None = None,
+        all_unsafe: bool = False,
     ) -> np.ndarray:
-        """This frame's unsafe mask after E1 and E2 (advances the E2 window)."""
+        """This frame's unsafe mask after E1 and E2 (advances the E2 window); `all_unsafe`: a frame
+        that cannot be trusted (the model's output is ignored)."""
         s = self.settings
         t0 = time.perf_counter()
         mask = masks.unsafe_mask(p_safe, p_danger, s.theta_safe, s.theta_danger)
+        if all_unsafe:
+            mask = np.ones_like(mask)
         t1 = time.perf_counter()
         if s.e1:
             mask = box_blur_unsafe(mask, s.e1_kernel, s.e1_threshold)
@@ -139,7 +151,13 @@ class SiteEvaluator:
 class Perception:
     """Preprocessing and per-frame decisions for one model and one perception configuration."""
 
-    def __init__(self, meta: ModelMetadata, cfg: PerceptionConfig, input_spec: TensorSpec) -> None:
+    def __init__(
+        self,
+        meta: ModelMetadata,
+        cfg: PerceptionConfig,
+        input_spec: TensorSpec,
+        gate: FrameGateConfig | None = None,
+    ) -> None:
         self.meta = meta
         self.cfg = cfg
         self.input_spec = input_spec
@@ -147,6 +165,7 @@ class Perception:
         self.lut = preprocess.input_lut(meta, input_spec)
         self.settings = settings_from_config(cfg, meta)
         self.evaluator = SiteEvaluator(self.settings)
+        self.gate = FrameGate(gate if gate is not None else FrameGateConfig())
         self._geometry: dict[tuple[int, int], preprocess.CropGeometry] = {}
         self._previous: tuple[float, float] | None = None  # last landing pixel, source coordinates
         self._index = 0
@@ -155,6 +174,7 @@ class Perception:
     def reset(self) -> None:
         """Forget everything temporal: E2 window, running vote, landing hysteresis, frame index."""
         self.evaluator.reset()
+        self.gate.reset()
         self._previous = None
         self._index = 0
 
@@ -193,15 +213,21 @@ class Perception:
         min_clearance_px: float | None = None,
         *,
         preprocess_ms: float | None = None,
+        frame: np.ndarray | None = None,
     ) -> FrameDecision:
-        """Everything after inference for one frame (see the module doc). Advances the temporal state."""
+        """Everything after inference for one frame (see the module doc). Advances the temporal state.
+
+        Pass the source `frame` itself: without it the gate can only check the frame's size."""
         timings: dict[str, float] = {
             "preprocess": self.last_preprocess_ms if preprocess_ms is None else preprocess_ms
         }
+        tg = time.perf_counter()
+        gate = self.gate.check(frame, timestamp, tuple(frame_shape))
         t0 = time.perf_counter()
+        timings["gate"] = (t0 - tg) * 1e3
         p_safe, p_danger = probabilities.safe_danger(result.probabilities, self.meta)
         t1 = time.perf_counter()
-        unsafe = self.evaluator.unsafe(p_safe, p_danger, timings)
+        unsafe = self.evaluator.unsafe(p_safe, p_danger, timings, all_unsafe=not gate.ok)
         timings["postprocess"] = (t1 - t0) * 1e3 + timings.pop("masks")
         mask_h, mask_w = unsafe.shape
         geo = self.geometry(frame_shape)
@@ -244,6 +270,7 @@ class Perception:
             square_box=(float(u0), float(v0), float(u1), float(v1)),
             geometry=geo,
             danger_mask=masks.danger_mask(p_danger, self.settings.theta_danger),
+            gate_reason=gate.reason,
         )
         self._index += 1
         return decision

@@ -9,7 +9,9 @@ import numpy as np
 
 from payload.perception.pipeline import FrameDecision
 
-STAGES = ("decode", "preprocess", "infer", "postprocess", "e1", "e2", "verdict", "landing", "annotate")
+STAGES = (
+    "decode", "preprocess", "infer", "gate", "postprocess", "e1", "e2", "verdict", "landing", "annotate",
+)
 
 
 def frame_record(video_index: int, decision: FrameDecision, timings_ms: dict[str, float]) -> dict[str, Any]:
@@ -28,6 +30,7 @@ def frame_record(video_index: int, decision: FrameDecision, timings_ms: dict[str
         "safety_prediction": round(decision.safety_prediction, 6),
         "landing_px": landing,
         "clearance_px": None if decision.clearance_px is None else round(decision.clearance_px, 2),
+        "gate": decision.gate_reason,  # why the frame gate rejected the frame, "" when it passed
         "timings_ms": {k: round(v, 3) for k, v in timings_ms.items()},
     }
 

@@ -141,7 +141,8 @@ class Service:
                 # a restarted worker with the same input keeps the E2 history: forgetting recent unsafe
                 # pixels would make the first frames after a crash look safer than they are
                 if self.perception is None or getattr(self.perception, "input_spec", None) != sup.input:
-                    self.perception = self.perception_factory(self.meta, self.cfg.perception, sup.input)
+                    self.perception = self.perception_factory(self.meta, self.cfg.perception, sup.input,
+                                                              self.cfg.frame_gate)
                 self._perception_gen = sup.generation
             perception = self.perception
             try:
@@ -167,9 +168,11 @@ class Service:
     # decision ---------------------------------------------------------------------------------
     def _decide(self, frame: Frame, result: Any, perception: Any) -> Outgoing | None:
         try:
-            return self.policy.decide(frame, result, perception, self.clock_ns())
+            out = self.policy.decide(frame, result, perception, self.clock_ns())
         finally:
             self.health.verdict = "safe" if self.policy.square_safe else "unsafe"
+        self.health.on_decided(time.monotonic(), self.policy.gate_reason)
+        return out
 
     async def _decision_task(self) -> None:
         while True:
@@ -225,6 +228,8 @@ class Service:
             return "degraded"
         if self.health.processed == 0:
             return "standby"
+        if self.health.stalled(time.monotonic(), self.cfg.service.stall_s):
+            return "degraded"  # frames come in, but none has been judged (errors, or all rejected)
         return "active"
 
     def _on_link_health(self, state: str) -> None:

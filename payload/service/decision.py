@@ -1,8 +1,8 @@
 """The live service's decision policy: one frame's perception result + telemetry -> a target or a reason.
 
-Uncertain means no target: no landing pixel, an E2 window not yet full, a clearance in metres with
-no height, or anything `targeting.solve_target` refuses. Each change of reason is logged once and
-announced (STATUSTEXT) through the announcer.
+Uncertain means no target: a frame the frame gate rejected, no landing pixel, an E2 window not yet
+full, a clearance in metres with no height, or anything `targeting.solve_target` refuses. Each
+change of reason is logged once and announced (STATUSTEXT) through the announcer.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ class DecisionPolicy:
         self.announcer = announcer
         self.no_target_reason = ""
         self.square_safe: bool | None = None  # the last frame's verdict on the central square
+        self.gate_reason = ""  # why the frame gate rejected the last frame ("" when it passed)
         self._intrinsics: dict[tuple[int, int], Any] = {}
 
     def intrinsics_for(self, shape: tuple[int, ...]) -> Any:
@@ -65,11 +66,17 @@ class DecisionPolicy:
             from payload.perception.landing import clearance_px_from_metres
 
             min_clear = clearance_px_from_metres(m, height, intr.fx)
-        decision = perception.decide(result, frame.t_ns / 1e9, frame.image.shape, min_clear)
+        decision = perception.decide(
+            result, frame.t_ns / 1e9, frame.image.shape, min_clear, frame=frame.image
+        )
         self.square_safe = bool(decision.square_safe)
+        self.gate_reason = decision.gate_reason
+        self._announce_gate(decision.gate_reason)
         reason = ""
         target = None
-        if decision.landing_px is None:
+        if decision.gate_reason:
+            reason = f"frame rejected: {decision.gate_reason}"
+        elif decision.landing_px is None:
             reason = "no pixel is safe enough"
         elif not perception.history_full:
             reason = "E2 history not yet full"  # too few frames to trust that a hazard is not flickering
@@ -79,11 +86,18 @@ class DecisionPolicy:
             target, reason = solve_target(decision.landing_px, intr, self.cfg.camera, self.cfg.mavlink,
                                           self.telemetry, frame.t_ns, now_ns)
         if target is None:
-            self._no_target(reason, decision.landing_px is None)
+            self._no_target(reason, decision.landing_px is None and not decision.gate_reason)
             return None
         self.no_target_reason = ""
         self.announcer.update("site", "ok", mm.SEVERITY["info"], "landing site found")
         return Outgoing(frame.index, frame.t_ns, target)
+
+    def _announce_gate(self, reason: str) -> None:
+        """STATUSTEXT once per change of the gate's state (nothing at start while frames pass)."""
+        if reason:
+            self.announcer.update("frame", reason, mm.SEVERITY["warning"], f"frame rejected: {reason}")
+        elif self.announcer.state("frame") not in (None, "ok"):
+            self.announcer.update("frame", "ok", mm.SEVERITY["info"], "frames ok again")
 
     def _no_target(self, reason: str, no_pixel: bool) -> None:
         if reason != self.no_target_reason:
@@ -91,7 +105,7 @@ class DecisionPolicy:
         self.no_target_reason = reason
         if no_pixel:
             self.announcer.update("site", "none", mm.SEVERITY["warning"], "no safe landing site")
-        elif reason.startswith("E2 history"):
-            pass  # a second of warm-up is not a degraded state worth a WARNING
+        elif reason.startswith(("E2 history", "frame rejected")):
+            pass  # warm-up is not worth a WARNING; a rejected frame is announced by its own key
         else:
             self.announcer.update("site", f"blocked:{reason}", mm.SEVERITY["warning"], f"no target: {reason}")

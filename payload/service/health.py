@@ -50,6 +50,9 @@ class Health:
     camera: str = "closed"
     verdict: str = "unknown"
     state: str = "starting"
+    gate_rejected: int = 0  # frames the frame gate rejected
+    frame_gate: str = "ok"  # the last frame's gate result: ok or the reason it was rejected
+    last_judged: float | None = None  # monotonic time of the last frame decided and passed by the gate
     _capture_t: deque[float] = field(default_factory=deque)
     _process_t: deque[float] = field(default_factory=deque)
     _latency_ms: deque[float] = field(default_factory=lambda: deque(maxlen=500))
@@ -64,6 +67,22 @@ class Health:
         a = 0.1
         prev = self.inference_ms
         self.inference_ms = invoke_ms if prev is None else (1 - a) * prev + a * invoke_ms
+
+    def on_decided(self, now: float, gate_reason: str) -> None:
+        """A frame went through the decision without error (`gate_reason`: why it was rejected)."""
+        self.frame_gate = gate_reason or "ok"
+        if gate_reason:
+            self.gate_rejected += 1
+        else:
+            self.last_judged = now
+
+    def stalled(self, now: float, stall_s: float) -> bool:
+        """Frames are processed but none was judged (decided and passed by the gate) for `stall_s`:
+        every frame erroring or rejected is not an ACTIVE payload."""
+        last = self.last_judged
+        if last is None:
+            last = self.started  # since start: frames arrived but never one judged
+        return now - last > stall_s
 
     def on_sent(self, latency_ms: float) -> None:
         self.targets_sent += 1
@@ -89,6 +108,8 @@ class Health:
             "link": self.link,
             "camera": self.camera,
             "verdict": self.verdict,
+            "frame_gate": self.frame_gate,
+            "gate_rejected": self.gate_rejected,
         }
         if pi:
             out.update(pi)
@@ -110,6 +131,8 @@ def status_line(s: dict[str, Any]) -> str:
         f"{f(s['latency_ms_p99'])}ms backend={s['backend'] or '-'} link={s['link']} site={s['verdict']} "
         f"sent={s['targets_sent']}"
     )
+    if s.get("frame_gate", "ok") != "ok":
+        line += f" gate={s['frame_gate'].replace(' ', '-')}"
     if s.get("soc_temp_c") is not None:
         line += f" soc={s['soc_temp_c']}C"
     if s.get("throttled") is not None:

@@ -51,15 +51,23 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float = 10.0) -> Path
     return path
 
 
+def texture(h: int, w: int, seed: int = 0, std: float = 8.0) -> np.ndarray:
+    """Smooth ground-like texture (blurred noise, zero mean): what the frame gate expects of a picture."""
+    t = cv2.GaussianBlur(np.random.default_rng(seed).normal(0, 1, (h, w)).astype(np.float32), (0, 0), 2)
+    return t * (std / t.std())
+
+
 def scene(kind: str, n: int = 12, w: int = 160, h: int = 120) -> list[np.ndarray]:
-    """`safe`: bright frames; `unsafe`: a dark block in the centre."""
+    """`safe`: bright textured frames; `unsafe`: a dark block in the centre."""
     frames = []
+    tex = texture(h, w)
     for i in range(n):
-        f = np.full((h, w, 3), 220, np.uint8)
+        f = np.full((h, w), 220, np.float32)
         f[:, : 8 + i] = 200  # a little motion so the codec has something to do
         if kind == "unsafe":
-            f[h // 4 : 3 * h // 4, w // 4 : 3 * w // 4] = 20
-        frames.append(f)
+            f[h // 4 : 3 * h // 4, w // 4 : 3 * w // 4] = 35
+        f = np.clip(f + tex, 0, 255).astype(np.uint8)
+        frames.append(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
     return frames
 
 

@@ -73,7 +73,7 @@ def test_decision_fields_and_source_coordinates():
     d = p.decide(result_from_p_safe(safe), 1.5, shape)
     assert d.index == 0 and d.timestamp == 1.5
     assert d.unsafe_mask.shape == (SIZE, SIZE) and d.unsafe_mask.dtype == bool
-    assert set(d.timings_ms) == {"preprocess", "postprocess", "e1", "e2", "verdict", "landing"}
+    assert set(d.timings_ms) == {"preprocess", "gate", "postprocess", "e1", "e2", "verdict", "landing"}
     u, v = d.landing_px
     assert 960 < u < 1500 and 0 < v < 1080  # right half of the centre crop 420..1500
     x, y = d.geometry.to_model(u, v)

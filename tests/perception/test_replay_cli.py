@@ -65,8 +65,10 @@ def test_safe_video_is_safe_and_report_has_the_schema(tmp_path, make_video, fake
         "safety_prediction",
         "landing_px",
         "clearance_px",
+        "gate",
         "timings_ms",
     }
+    assert f["gate"] == "" and s["gate_rejected"] == {}  # textured ground passes the frame gate
     assert f["timestamp"] == 0.0 and frames[1]["timestamp"] == pytest.approx(0.1)
     assert f["verdict"] == "safe" and f["square_safe"] is True and f["safe_fraction"] == 1.0
     u, v = f["landing_px"]

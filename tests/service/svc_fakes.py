@@ -64,22 +64,30 @@ class FakeRecipe:
 SAFE_BOX = (190, 35, 270, 115)  # u0, v0, u1, v1: centre (230, 75)
 
 
-def scene(width: int = 320, height: int = 240, safe_box: tuple[int, int, int, int] | None = SAFE_BOX
-          ) -> np.ndarray:
-    """Dark (unsafe) frame with one bright (safe) box (u0, v0, u1, v1), BGR."""
-    img = np.full((height, width, 3), 10, np.uint8)
+def scene(width: int = 320, height: int = 240, safe_box: tuple[int, int, int, int] | None = SAFE_BOX,
+          frame: int = 0) -> np.ndarray:
+    """Dark (unsafe) textured ground with one bright (safe) box (u0, v0, u1, v1), BGR; `frame` adds
+    that frame's sensor noise (a live camera never repeats a picture exactly: the frame gate checks)."""
+    img = np.full((height, width), 40, np.float32)
     if safe_box is not None:
         u0, v0, u1, v1 = safe_box
-        img[v0:v1, u0:u1] = 245
-    return img
+        img[v0:v1, u0:u1] = 215
+    rng = np.random.default_rng(frame)
+    img += _texture(height, width) + rng.normal(0, 1.5, img.shape).astype(np.float32)
+    return cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+
+
+def _texture(h: int, w: int) -> np.ndarray:
+    t = cv2.GaussianBlur(np.random.default_rng(0).normal(0, 1, (h, w)).astype(np.float32), (0, 0), 2)
+    return t * (8.0 / t.std())
 
 
 def write_video(path: Path, frames: int = 200, fps: float = 20.0, **kw: object) -> Path:
     """An MJPG .avi of the static `scene` (OpenCV can always read it back)."""
     img = scene(**kw)  # type: ignore[arg-type]
     w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (img.shape[1], img.shape[0]))
-    for _ in range(frames):
-        w.write(img)
+    for i in range(frames):
+        w.write(scene(frame=i, **kw))  # type: ignore[arg-type]
     w.release()
     return path
 
@@ -93,6 +101,7 @@ class SwitchableSource:
         self.safe = True
         self.switched_ns = 0
         self.alive = True
+        self._n = 0
         self._next = time.monotonic()
         self._lock = threading.Lock()
 
@@ -108,8 +117,9 @@ class SwitchableSource:
         self._next = max(self._next + self.period, time.monotonic())
         if not self.alive:
             return None
+        self._n += 1
         with self._lock:
-            return scene() if self.safe else scene(safe_box=None)
+            return scene(frame=self._n) if self.safe else scene(safe_box=None, frame=self._n)
 
     def close(self) -> None:
         pass

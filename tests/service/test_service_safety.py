@@ -10,7 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from svc_fakes import META, SIZE
+from svc_fakes import META, SIZE, scene
 
 from payload.config import CameraConfig, MavlinkConfig, load_config
 from payload.mavlink.telemetry import Gimbal, Scalar, Telemetry
@@ -112,7 +112,7 @@ def _all_safe_result() -> InferenceResult:
 def test_no_target_until_the_e2_history_is_full():
     svc = _service(**{"perception.e2_history": "3"})
     perception = Perception(META, svc.cfg.perception, SPEC)
-    image = np.zeros((240, 320, 3), np.uint8)
+    image = scene()
     outs = []
     for i in range(4):
         t_ns = svc.clock_ns()
