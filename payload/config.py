@@ -86,6 +86,7 @@ class CameraConfig:
     mount_pitch_deg: float = -90.0  # -90: looking straight down
     mount_yaw_deg: float = 0.0
     use_gimbal_attitude: bool = True  # use GIMBAL_DEVICE_ATTITUDE_STATUS / MOUNT_STATUS when received
+    latency_ms: float = 0.0  # exposure happens this long before read() returns (RTSP/GStreamer buffers)
 
 
 @dataclass
@@ -100,6 +101,19 @@ class MavlinkConfig:
     max_target_age_ms: float = 250.0  # never send a target older than this
     heartbeat_hz: float = 1.0
     telemetry_hz: float = 20.0  # requested rate of attitude/gimbal/distance/position
+
+
+@dataclass
+class LimitsConfig:
+    """Plausibility bounds: telemetry outside them is ignored, a target outside them is not sent."""
+
+    min_height_m: float = 0.3  # rangefinder / relative altitude below this: not a height
+    max_height_m: float = 150.0  # ... above this: not a height (e.g. relative_alt = INT32_MAX)
+    max_tilt_deg: float = 45.0  # vehicle roll or pitch beyond this: no target
+    max_off_nadir_deg: float = 50.0  # target ray further than this from straight down: no target
+    max_off_axis_deg: float = 50.0  # target ray further than this from the camera axis: no target
+    max_distance_m: float = 200.0  # slant range to the target beyond this: no target
+    gimbal_match_ms: float = 100.0  # a gimbal sample must lie this close to the exposure time
 
 
 @dataclass
@@ -119,6 +133,7 @@ class Config:
     frame_gate: FrameGateConfig = field(default_factory=FrameGateConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
     service: ServiceConfig = field(default_factory=ServiceConfig)
 
 
@@ -267,6 +282,18 @@ def validate_frame_gate(g: FrameGateConfig) -> None:
             raise ConfigError(f"config key frame_gate.{name}: {getattr(g, name)} must be >= 0")
 
 
+def validate_limits(lim: LimitsConfig) -> None:
+    """Range checks of the [limits] section."""
+    if not 0 < lim.min_height_m < lim.max_height_m:
+        raise ConfigError("config keys limits.min_height_m / max_height_m: need 0 < min < max")
+    for name in ("max_tilt_deg", "max_off_nadir_deg", "max_off_axis_deg"):
+        if not 0 < getattr(lim, name) < 90:
+            raise ConfigError(f"config key limits.{name}: {getattr(lim, name)} must be in (0, 90)")
+    for name in ("max_distance_m", "gimbal_match_ms"):
+        if getattr(lim, name) <= 0:
+            raise ConfigError(f"config key limits.{name}: {getattr(lim, name)} must be > 0")
+
+
 def validate(cfg: Config) -> None:
     """Range and choice checks that types alone do not catch."""
     for dotted, choices in _CHOICES.items():
@@ -276,6 +303,9 @@ def validate(cfg: Config) -> None:
             raise ConfigError(f"config key {dotted}: {value!r} is not one of {', '.join(choices)}")
     validate_perception(cfg.perception)
     validate_frame_gate(cfg.frame_gate)
+    validate_limits(cfg.limits)
+    if cfg.camera.latency_ms < 0:
+        raise ConfigError(f"config key camera.latency_ms: {cfg.camera.latency_ms} must be >= 0")
     if cfg.model.watchdog_s <= 0:
         raise ConfigError(f"config key model.watchdog_s: {cfg.model.watchdog_s} must be > 0")
     if cfg.mavlink.max_target_age_ms <= 0:

@@ -28,7 +28,12 @@ INTERVAL_RETRY_S = 1.0
 INTERVAL_TRIES = 5
 TIMESYNC_PERIOD_S = 1.0
 BOOT_MS_MESSAGES = ("ATTITUDE", "GLOBAL_POSITION_INT", "SYSTEM_TIME", "LOCAL_POSITION_NED")
-VEHICLE_STATE_MESSAGES = ("ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")  # autopilot only
+# Who may tell us what: the vehicle's state and its rangefinder come from the autopilot's own
+# component only; a gimbal's attitude from the autopilot (its mount driver) or a gimbal component.
+VEHICLE_STATE_MESSAGES = ("ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "DISTANCE_SENSOR",
+                          "MOUNT_STATUS")
+GIMBAL_MESSAGES = ("GIMBAL_DEVICE_ATTITUDE_STATUS",)
+GIMBAL_COMPONENTS = frozenset({154, 171, 172, 173, 174, 175})  # MAV_COMP_ID_GIMBAL, GIMBAL2..6
 RX_QUEUE = 1000
 
 
@@ -160,8 +165,11 @@ class MavlinkSession:
                     self._interval_acks.add(pending[0])
                     self._interval_due.pop(pending[0], None)
             return
-        if kind in VEHICLE_STATE_MESSAGES and msg.get_srcComponent() != link.target_component:
+        comp = msg.get_srcComponent()
+        if kind in VEHICLE_STATE_MESSAGES and comp != link.target_component:
             return  # e.g. a MAVLink gimbal's own ATTITUDE: not the vehicle's attitude
+        if kind in GIMBAL_MESSAGES and comp != link.target_component and comp not in GIMBAL_COMPONENTS:
+            return  # another onboard component posing as the gimbal
         self.telemetry.update(msg, now_ns)
 
     async def rx_task(self) -> None:

@@ -10,6 +10,7 @@ from typing import Any
 from payload import geometry
 
 GIMBAL_FLAGS_YAW_LOCK = 8
+MAX_RATE_ABS = 2 * math.pi  # |angle| of any attitude field beyond this is not an attitude
 GIMBAL_FLAGS_YAW_IN_VEHICLE_FRAME = 64
 GIMBAL_FLAGS_YAW_IN_EARTH_FRAME = 128
 ROTATION_PITCH_270 = 25  # MAV_SENSOR_ROTATION_PITCH_270: facing down
@@ -59,14 +60,20 @@ class Telemetry:
     relative_alt: Scalar | None = None  # metres above home
     local_position: Position | None = None
     gimbal_seen: bool = False  # a gimbal has reported since start (kept across `clear()`)
+    rangefinder_seen: bool = False  # a valid downward rangefinder has reported (kept across `clear()`)
+    height_range_m: tuple[float, float] = (0.3, 150.0)  # heights outside are not heights
     _attitudes: deque[Attitude] = field(default_factory=lambda: deque(maxlen=64))
+    _gimbals: deque[Gimbal] = field(default_factory=lambda: deque(maxlen=64))
     _positions: deque[Position] = field(default_factory=lambda: deque(maxlen=64))
 
     def update(self, msg: Any, rx_ns: int) -> None:
-        """Take one received MAVLink message (others are ignored)."""
+        """Take one received MAVLink message (others, and non-finite or impossible values, are ignored)."""
         kind = msg.get_type()
         if kind == "ATTITUDE":
-            self.attitude = Attitude(msg.roll, msg.pitch, msg.yaw, rx_ns)
+            rpy = (float(msg.roll), float(msg.pitch), float(msg.yaw))
+            if not all(math.isfinite(a) and abs(a) <= MAX_RATE_ABS for a in rpy):
+                return
+            self.attitude = Attitude(*rpy, rx_ns)
             self._attitudes.append(self.attitude)
         elif kind == "GIMBAL_DEVICE_ATTITUDE_STATUS":
             try:
@@ -81,22 +88,49 @@ class Telemetry:
                 earth = False
             else:  # older gimbals: yaw lock means earth-referenced yaw
                 earth = bool(flags & GIMBAL_FLAGS_YAW_LOCK)
-            self.gimbal = Gimbal(roll, pitch, yaw, earth, rx_ns)
-            self.gimbal_seen = True
+            self._gimbal(Gimbal(roll, pitch, yaw, earth, rx_ns))
         elif kind == "MOUNT_STATUS":
             cd = math.radians(0.01)
-            self.gimbal = Gimbal(msg.pointing_b * cd, msg.pointing_a * cd, msg.pointing_c * cd, False, rx_ns)
-            self.gimbal_seen = True
+            rpy = (msg.pointing_b * cd, msg.pointing_a * cd, msg.pointing_c * cd)
+            if all(abs(a) <= MAX_RATE_ABS for a in rpy):
+                self._gimbal(Gimbal(*rpy, False, rx_ns))
         elif kind == "DISTANCE_SENSOR":
             invalid = getattr(msg, "signal_quality", 0) == SIGNAL_QUALITY_INVALID
             if msg.orientation == ROTATION_PITCH_270 and not invalid and msg.min_distance <= \
                     msg.current_distance <= msg.max_distance and msg.current_distance > 0:
-                self.rangefinder = Scalar(msg.current_distance / 100.0, rx_ns)
+                h = msg.current_distance / 100.0
+                if self._plausible_height(h):
+                    self.rangefinder = Scalar(h, rx_ns)
+                    self.rangefinder_seen = True
         elif kind == "GLOBAL_POSITION_INT":
-            self.relative_alt = Scalar(msg.relative_alt / 1000.0, rx_ns)
+            h = msg.relative_alt / 1000.0
+            if self._plausible_height(h):
+                self.relative_alt = Scalar(h, rx_ns)
         elif kind == "LOCAL_POSITION_NED":
-            self.local_position = Position(msg.x, msg.y, msg.z, rx_ns)
+            xyz = (float(msg.x), float(msg.y), float(msg.z))
+            if not all(math.isfinite(c) and abs(c) < 1e6 for c in xyz):
+                return
+            self.local_position = Position(*xyz, rx_ns)
             self._positions.append(self.local_position)
+
+    def _plausible_height(self, h: float) -> bool:
+        lo, hi = self.height_range_m
+        return math.isfinite(h) and lo <= h <= hi
+
+    def _gimbal(self, g: Gimbal) -> None:
+        if not all(math.isfinite(a) for a in (g.roll, g.pitch, g.yaw)):
+            return
+        self.gimbal = g
+        self._gimbals.append(g)
+        self.gimbal_seen = True
+
+    def gimbal_at(self, t_ns: int, max_age_ns: int) -> Gimbal | None:
+        """The gimbal sample received nearest to `t_ns` (the exposure), if one lies within `max_age_ns`."""
+        samples = [*self._gimbals, *([self.gimbal] if self.gimbal else [])]
+        best = min(samples, key=lambda g: abs(g.rx_ns - t_ns), default=None)
+        if best is None or abs(best.rx_ns - t_ns) > max_age_ns:
+            return None
+        return best
 
     def attitude_at(self, t_ns: int, max_age_ns: int) -> Attitude | None:
         """The attitude sample received nearest to `t_ns`, if one lies within `max_age_ns` of it."""
@@ -114,8 +148,11 @@ class Telemetry:
         return best
 
     def height_m(self, now_ns: int, max_age_ns: int) -> float | None:
-        """Height above ground: a fresh rangefinder first, else a fresh relative altitude (flat ground)."""
-        for s in (self.rangefinder, self.relative_alt):
+        """Height above ground: a fresh rangefinder; the relative altitude (a flat-ground guess) only
+        where no rangefinder has ever reported: a valid rangefinder gone quiet is not replaced by a
+        worse guess (over a roof or a slope the altitude above home is not the height)."""
+        sources = (self.rangefinder,) if self.rangefinder_seen else (self.rangefinder, self.relative_alt)
+        for s in sources:
             if s is not None and now_ns - s.rx_ns <= max_age_ns and s.value > 0:
                 return s.value
         return None
@@ -132,6 +169,7 @@ class Telemetry:
         """Drop everything (after an autopilot reboot)."""
         self.attitude = self.gimbal = self.rangefinder = self.relative_alt = self.local_position = None
         self._attitudes.clear()
+        self._gimbals.clear()
         self._positions.clear()
 
 

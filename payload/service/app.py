@@ -24,6 +24,7 @@ from payload.mavlink import messages as mm
 from payload.mavlink.announce import Announcer
 from payload.mavlink.connection import parse_connection
 from payload.mavlink.session import MavlinkSession, put_drop_oldest
+from payload.mavlink.telemetry import Telemetry
 from payload.model.metadata import ModelMetadata
 from payload.service import health as hl
 from payload.service import sdnotify
@@ -61,7 +62,9 @@ class Service:
         self.clock_ns = clock_ns
         self.health = hl.Health()
         self.announcer = Announcer(cfg.service.statustext_min_interval_s)
-        self.session = MavlinkSession(cfg.mavlink, self.announcer, self._system_state, clock_ns=clock_ns)
+        heights = (cfg.limits.min_height_m, cfg.limits.max_height_m)
+        self.session = MavlinkSession(cfg.mavlink, self.announcer, self._system_state, clock_ns=clock_ns,
+                                      telemetry=Telemetry(height_range_m=heights))
         self.policy = DecisionPolicy(cfg, self.session.telemetry, self.announcer)
         self.spec = parse_connection(cfg.mavlink.connection) if cfg.mavlink.connection else None
         self.capture: CaptureThread | None = None
@@ -69,6 +72,7 @@ class Service:
         self.perception: Any = None
         self._perception_gen = -1
         self.stale_dropped = 0
+        self._latency_ns = int(cfg.camera.latency_ms * 1e6)
         self._errors: dict[str, int] = {}
         self._stop = asyncio.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -93,6 +97,8 @@ class Service:
     # capture ----------------------------------------------------------------------------------
     def _on_frame(self, frame: Frame) -> None:
         self.health.on_capture(time.monotonic())
+        if self._latency_ns:  # the exposure was this long before read() returned (buffering sources)
+            frame = Frame(frame.index, frame.image, frame.t_ns - self._latency_ns)
         if put_drop_oldest(self._frames, frame):
             self.health.dropped += 1
 

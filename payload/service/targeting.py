@@ -11,11 +11,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from payload import geometry as g
-from payload.config import CameraConfig, MavlinkConfig
+from payload.config import CameraConfig, LimitsConfig, MavlinkConfig
 from payload.mavlink.telemetry import Telemetry
 
 ATTITUDE_MATCH_NS = 200_000_000  # an attitude sample must lie within 200 ms of the exposure
 TELEMETRY_MAX_AGE_NS = 1_000_000_000
+CAMERA_AXIS_M = tuple(float(c) for c in g.optical_to_mount((0.0, 0.0, 1.0)))  # the optical axis, mount FRD
 
 
 @dataclass(frozen=True)
@@ -39,13 +40,25 @@ def solve_target(
     telemetry: Telemetry,
     capture_ns: int,
     now_ns: int,
+    limits: LimitsConfig | None = None,
 ) -> tuple[Target | None, str]:
-    """(target, "") or (None, reason) for a landing pixel of a frame captured at `capture_ns`."""
+    """(target, "") or (None, reason) for a landing pixel of a frame captured at `capture_ns`.
+
+    Every input is bounded by `limits`: a vehicle tilted beyond `max_tilt_deg`, a ray further than
+    `max_off_axis_deg` from the camera axis or `max_off_nadir_deg` from straight down, or a slant
+    range beyond `max_distance_m` give no target (a horizon-pointing gimbal, absurd heights)."""
+    lim = limits if limits is not None else LimitsConfig()
     r_m = g.mount_ray_for_pixel(intr, *pixel)
+    if not np.all(np.isfinite(r_m)) or _angle_deg(r_m, CAMERA_AXIS_M) > lim.max_off_axis_deg:
+        return None, "landing ray outside the camera's usable cone"
     att = telemetry.attitude_at(capture_ns, ATTITUDE_MATCH_NS)
-    gim = telemetry.fresh_gimbal(now_ns, TELEMETRY_MAX_AGE_NS) if cam.use_gimbal_attitude else None
+    if att is not None and max(abs(att.roll), abs(att.pitch)) > np.radians(lim.max_tilt_deg):
+        return None, "vehicle tilted beyond limits.max_tilt_deg"
+    gim = None
+    if cam.use_gimbal_attitude:  # the gimbal's pose at the exposure, not the latest one
+        gim = telemetry.gimbal_at(capture_ns, int(lim.gimbal_match_ms * 1e6))
     if cam.use_gimbal_attitude and gim is None and (telemetry.gimbal is not None or telemetry.gimbal_seen):
-        # a gimbal that has reported is not where the fixed mount says: its old pose is unknown now
+        # a gimbal that has reported is not where the fixed mount says: its pose at the exposure is unknown
         return None, "gimbal attitude is stale"
     local_frd = link.frame == "LOCAL_FRD" and link.px4_mode == "off"
 
@@ -71,12 +84,17 @@ def solve_target(
         return None, "no vehicle attitude near the exposure time"
     if not out[2] > 1e-6:
         return None, "landing ray does not point below the vehicle"
+    down = r_l if r_l is not None else r_b
+    if _angle_deg(down, (0.0, 0.0, 1.0)) > lim.max_off_nadir_deg:
+        return None, "landing ray too far off nadir"
 
     distance = 0.0
     height = telemetry.height_m(now_ns, TELEMETRY_MAX_AGE_NS)
     if height is not None and r_l is not None:
         d = g.slant_distance(r_l, height)
         distance = d if np.isfinite(d) else 0.0
+    if distance > lim.max_distance_m:
+        return None, "target beyond limits.max_distance_m"
     ray_b = tuple(float(c) for c in r_b) if r_b is not None else None
 
     if link.px4_mode == "local_ned":
@@ -92,6 +110,15 @@ def solve_target(
         return Target("tangents", "BODY_FRD", tx, ty, distance, None, ray_b), ""
     ax, ay = g.angles_from_ray(out)
     return Target("angles", "LOCAL_FRD" if local_frd else "BODY_FRD", ax, ay, distance, None, ray_b), ""
+
+
+def _angle_deg(a: np.ndarray | tuple[float, ...], b: np.ndarray | tuple[float, ...]) -> float:
+    """Angle between two directions in degrees (180 for a zero or non-finite vector)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    n = float(np.linalg.norm(a) * np.linalg.norm(b))
+    if not (n > 0 and np.isfinite(n)):
+        return 180.0
+    return float(np.degrees(np.arccos(np.clip(float(a @ b) / n, -1.0, 1.0))))
 
 
 def intrinsics_for(cam: CameraConfig, width: int, height: int) -> g.Intrinsics:
