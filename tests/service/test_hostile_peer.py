@@ -1,0 +1,103 @@
+"""A hostile peer posing as the autopilot (loopback, bounded): no target outside the limits, no crash.
+
+Beside the simulated autopilot's normal stream, for a few seconds: garbage bytes, NaN/inf attitudes,
+relative_alt = INT32_MAX, rangefinder spoofed from another component, a horizon-pointing gimbal
+quaternion, messages from another system, wild TIMESYNC. The fake model calls the bright box safe;
+the camera sees a bright (safe) box. Also: a camera that goes black never gives a target.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+from fake_fc import mav
+from svc_fakes import SwitchableSource
+from svc_harness import make_config, running
+
+from payload.config import LimitsConfig
+
+LIM = LimitsConfig()
+
+
+def _hostile(fc, stop: threading.Event) -> None:
+    rng = np.random.default_rng(5)
+    half = math.radians(-2.0) / 2
+    horizon_q = (math.cos(half), 0.0, math.sin(half), 0.0)
+    while not stop.is_set():
+        t = fc.boot_ms()
+        with fc._lock:
+            try:
+                fc.conn.write(bytes(rng.integers(0, 256, 64, dtype=np.uint8)))  # garbage on the wire
+                fc.conn.write(b"\xfd\x09\x00\x00\x00\x01\x01\x1e\x00\x00" + b"\x00" * 5)  # a truncated frame
+            except OSError:
+                pass
+        fc._send(mav.MAVLink_attitude_message(t, math.nan, math.inf, 0.0, 0, 0, 0))
+        fc._send(mav.MAVLink_global_position_int_message(t, 0, 0, 0, 2**31 - 1, 0, 0, 0, 0))
+        fc._send_as(mav.MAVLink_distance_sensor_message(t, 20, 60000, 60000, 0, 0, 25, 0), 200)  # spoofed
+        fc._send_as(mav.MAVLink_gimbal_device_attitude_status_message(0, 0, t, 64, horizon_q, 0, 0, 0, 0),
+                    154)
+        fc._send_as(mav.MAVLink_gimbal_device_attitude_status_message(
+            0, 0, t, 64, (math.nan, 0.0, 0.0, 0.0), 0, 0, 0, 0), 154)
+        fc._send(mav.MAVLink_timesync_message(2**62, 12345))  # a wild reply to nothing
+        fc._send(mav.MAVLink_timesync_message(0, -(2**62)))  # a wild request
+        saved = fc.conn.mav.srcSystem
+        with fc._lock:
+            fc.conn.mav.srcSystem = 7  # another system posing as a vehicle
+            try:
+                fc.conn.mav.send(mav.MAVLink_attitude_message(t, 1.2, -1.2, 0.0, 0, 0, 0))
+            except OSError:
+                pass
+            finally:
+                fc.conn.mav.srcSystem = saved
+        time.sleep(0.02)
+
+
+def _check_targets(lts) -> None:
+    for r in lts:
+        m = r.msg
+        assert all(math.isfinite(v) for v in (m.angle_x, m.angle_y, m.distance))
+        assert 0.0 <= m.distance <= LIM.max_distance_m
+        off_nadir = math.degrees(math.atan(math.hypot(math.tan(m.angle_x), math.tan(m.angle_y))))
+        assert off_nadir <= LIM.max_off_nadir_deg + 1e-6
+
+
+def test_hostile_peer_never_gets_a_target_outside_the_limits(fc):
+    fc.gimbal_pitch_deg = -90.0  # the real gimbal, straight down, beside the hostile one
+    cam = SwitchableSource(fps=20)
+    stop = threading.Event()
+    with running(make_config(fc.port), source=cam) as svc:
+        fc.wait_for("HEARTBEAT", count=1, timeout=5)
+        th = threading.Thread(target=_hostile, args=(fc, stop), daemon=True)
+        t0 = time.monotonic()
+        th.start()
+        time.sleep(4.0)
+        stop.set()
+        th.join(2)
+        assert svc._loop is not None and not svc._stop.is_set()
+    lts = fc.of_type("LANDING_TARGET", since=t0)
+    _check_targets(lts)
+    hb = fc.of_type("HEARTBEAT", since=t0)
+    assert len(hb) >= 3 and max(np.diff([h.t for h in hb])) < 2.0  # heartbeat kept under the attack
+
+
+def test_a_camera_that_goes_black_never_gives_a_target_live(fc):
+    """The all-safe-where-bright model on a black frame: without the gate the fake's black is unsafe
+    anyway, so the camera shows a white frame (the fake calls it safe everywhere) and a frozen one."""
+    cam = SwitchableSource(fps=20)
+    with running(make_config(fc.port), source=cam) as svc:
+        assert len(fc.wait_for("LANDING_TARGET", count=5, timeout=10)) >= 5
+        white = np.full((240, 320, 3), 255, np.uint8)
+        cam.read = lambda: (time.sleep(0.05), white)[1]  # over-exposed: the fake model says all safe
+        t_switch = time.monotonic()
+        time.sleep(2.5)
+        late = fc.of_type("LANDING_TARGET", since=t_switch + 0.35)
+        assert not late, f"{len(late)} targets from white frames"
+        assert svc.health.frame_gate == "overexposed" and svc.health.gate_rejected > 10
+        warn = fc.wait_for("STATUSTEXT", since=t_switch, cond=lambda m: "frame rejected" in m.text, timeout=3)
+        assert warn and warn[0].msg.severity == 4
+        assert len(fc.of_type("STATUSTEXT", since=t_switch, )) <= 3  # once per state change, not per frame
+        hb = fc.wait_for("HEARTBEAT", since=t_switch + 2.2, timeout=3)
+        assert hb and hb[-1].msg.system_status == 5  # CRITICAL: no frame judged for stall_s
