@@ -125,6 +125,8 @@ def degenerate_frames(rng: np.random.Generator, w: int = 640, h: int = 480,
     if base is not None:
         base = cv2.resize(base, (w, h), interpolation=cv2.INTER_AREA)
         out["blurred"] = cv2.GaussianBlur(base, (0, 0), w / 16)  # a defocused lens
+        if w >= 320:  # 10 px at 640: no longer severe at the fuzz test's tiny sizes
+            out["blurred-mild"] = cv2.GaussianBlur(base, (0, 0), w / 64)
         half = base.copy()
         half[h // 3 :] = (90, 160, 90)  # half-decoded: the rest of the frame a flat fill
         out["half-decoded"] = half
@@ -167,12 +169,12 @@ def run_real(args: argparse.Namespace, cfg: FrameGateConfig) -> int:
     print("| source | frames | rejected | reasons |\n|---|---:|---:|---|")
     for name, frames in sources.items():
         stats, reasons = gate_frames(frames, cfg)
-        all_stats += stats
         n_bad = sum(v for k, v in reasons.items() if k != "pass")
         if name in WATER:  # not ground: counted apart
             water_total += len(frames)
             water_rejected += n_bad
         else:
+            all_stats += stats
             total += len(frames)
             rejected += n_bad
         why = ", ".join(f"{k} {v}" for k, v in reasons.items() if k != "pass") or "-"
@@ -183,6 +185,7 @@ def run_real(args: argparse.Namespace, cfg: FrameGateConfig) -> int:
         print(f"mostly-water views ({', '.join(sorted(WATER))}): {water_rejected} of {water_total} rejected "
               "(a flat, quantised lake surface: not landable, rejecting it is on the safe side)")
     print()
+    print("statistics of the real ground views (the water views left out):\n")
     print(percentiles_table(all_stats))
     rng = np.random.default_rng(args.seed)
     bad_total = bad_rejected = 0

@@ -57,7 +57,8 @@ def test_without_the_gate_an_all_safe_model_calls_a_black_frame_safe():
 
 
 @pytest.mark.parametrize("kind", ["black", "near-black", "white", "grey", "grey+noise", "v-stripes",
-                                  "h-stripes", "noise", "half-decoded", "flat-blocks"])
+                                  "h-stripes", "noise", "blurred", "blurred-mild", "half-decoded",
+                                  "flat-blocks"])
 def test_a_degenerate_frame_is_unsafe_with_no_landing_pixel(kind):
     base = sample_frames(1)[0]
     frame = degenerate_frames(np.random.default_rng(1), base=base)[kind]
@@ -112,8 +113,7 @@ def test_a_frame_size_change_is_rejected_once():
 
 def _fuzz_frames(rng: np.random.Generator, base: np.ndarray, n: int):
     """Degenerate frames of random kinds and sizes (uniform, stripes, noise, damage, tiny, odd shapes)."""
-    # "blurred" is left out: the detail threshold catches only part of the severe blurs (issue 11 note)
-    kinds = [k for k in degenerate_frames(rng, 64, 48, base=base) if k != "blurred"]
+    kinds = list(degenerate_frames(rng, 64, 48, base=base))
     for i in range(n):
         h, w = (int(rng.integers(16, 120)), int(rng.integers(16, 160))) if i % 5 else (48, 64)
         choice = kinds[i % len(kinds)]
