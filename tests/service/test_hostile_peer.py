@@ -22,11 +22,11 @@ from payload.config import LimitsConfig
 LIM = LimitsConfig()
 
 
-def _hostile(fc, stop: threading.Event) -> None:
+def _hostile(fc, stop: threading.Event, gimbal: dict) -> None:
     rng = np.random.default_rng(5)
-    half = math.radians(-2.0) / 2
-    horizon_q = (math.cos(half), 0.0, math.sin(half), 0.0)
     while not stop.is_set():
+        half = math.radians(gimbal["pitch_deg"]) / 2
+        gimbal_q = (math.cos(half), 0.0, math.sin(half), 0.0)
         t = fc.boot_ms()
         with fc._lock:
             try:
@@ -37,7 +37,7 @@ def _hostile(fc, stop: threading.Event) -> None:
         fc._send(mav.MAVLink_attitude_message(t, math.nan, math.inf, 0.0, 0, 0, 0))
         fc._send(mav.MAVLink_global_position_int_message(t, 0, 0, 0, 2**31 - 1, 0, 0, 0, 0))
         fc._send_as(mav.MAVLink_distance_sensor_message(t, 20, 60000, 60000, 0, 0, 25, 0), 200)  # spoofed
-        fc._send_as(mav.MAVLink_gimbal_device_attitude_status_message(0, 0, t, 64, horizon_q, 0, 0, 0, 0),
+        fc._send_as(mav.MAVLink_gimbal_device_attitude_status_message(0, 0, t, 64, gimbal_q, 0, 0, 0, 0),
                     154)
         fc._send_as(mav.MAVLink_gimbal_device_attitude_status_message(
             0, 0, t, 64, (math.nan, 0.0, 0.0, 0.0), 0, 0, 0, 0), 154)
@@ -65,20 +65,28 @@ def _check_targets(lts) -> None:
 
 
 def test_hostile_peer_never_gets_a_target_outside_the_limits(fc):
-    fc.gimbal_pitch_deg = -90.0  # the real gimbal, straight down, beside the hostile one
+    """Its only heights are absurd (no rangefinder reading, relative_alt INT32_MAX) and its gimbal
+    first looks 20 deg below the horizon (70 deg off nadir), then straight down."""
+    fc.height_m = 0.0  # the simulated autopilot's own rangefinder and altitude read 0: not heights
     cam = SwitchableSource(fps=20)
     stop = threading.Event()
+    gimbal = {"pitch_deg": -20.0}
     with running(make_config(fc.port), source=cam) as svc:
         fc.wait_for("HEARTBEAT", count=1, timeout=5)
-        th = threading.Thread(target=_hostile, args=(fc, stop), daemon=True)
+        th = threading.Thread(target=_hostile, args=(fc, stop, gimbal), daemon=True)
         t0 = time.monotonic()
         th.start()
-        time.sleep(4.0)
+        time.sleep(2.5)
+        t1 = time.monotonic()
+        gimbal["pitch_deg"] = -90.0
+        time.sleep(2.5)
         stop.set()
         th.join(2)
         assert svc._loop is not None and not svc._stop.is_set()
-    lts = fc.of_type("LANDING_TARGET", since=t0)
-    _check_targets(lts)
+    _check_targets(fc.of_type("LANDING_TARGET", since=t0))
+    down = fc.of_type("LANDING_TARGET", since=t1 + 0.5)
+    assert len(down) >= 5  # with a plausible gimbal pose the service still works: range unknown (0)
+    assert all(r.msg.distance == 0.0 for r in down)
     hb = fc.of_type("HEARTBEAT", since=t0)
     assert len(hb) >= 3 and max(np.diff([h.t for h in hb])) < 2.0  # heartbeat kept under the attack
 
