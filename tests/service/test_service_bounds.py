@@ -13,6 +13,7 @@ import math
 import time
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 from svc_fakes import META
 
@@ -142,3 +143,53 @@ def test_heartbeat_is_not_active_while_no_frame_is_judged():
     assert svc._system_state() == "active"
     svc.health.on_decided(time.monotonic(), "underexposed")  # rejected frames do not count as judged
     assert svc._system_state() == "active"  # (within stall_s of the last judged one)
+
+
+def test_capture_latency_estimate_from_a_flashing_screen():
+    """The pure part of benchmarks/capture_latency.py on a simulated 30 fps camera 120 ms behind."""
+    from benchmarks.capture_latency import estimate_ms, flip_latencies
+
+    period_ns, latency_ns = 33_333_333, 120 * MS
+    rng = np.random.default_rng(0)
+    flips = [(int(1e9 + i * 0.5e9 + rng.integers(0, period_ns)), bool(i % 2)) for i in range(20)]
+
+    def level(t_exposure: int) -> float:
+        before = [w for t, w in flips if t <= t_exposure]
+        return 230.0 if before and before[-1] else 20.0
+
+    frames = [(t + latency_ns, level(t)) for t in range(0, int(11.5e9), period_ns)]  # read = exposure + lag
+    obs = flip_latencies(flips, frames, 20.0, 230.0)
+    assert len(obs) == 20
+    assert estimate_ms(obs, period_ns / 1e9) == pytest.approx(120.0, abs=8.0)
+
+
+class _Link:
+    state = "open"
+    system_id = 1
+    target_component = 1
+    latched = True
+
+    def send(self, msg) -> bool:
+        return True
+
+
+def _from(kind: str, sysid: int, compid: int, **fields):
+    return SimpleNamespace(get_type=lambda: kind, get_srcSystem=lambda: sysid,
+                           get_srcComponent=lambda: compid, time_boot_ms=1000, **fields)
+
+
+def test_telemetry_is_taken_only_from_the_component_that_owns_it():
+    svc = _service()
+    svc.session.link = _Link()
+    tel = svc.session.telemetry
+    rng = dict(orientation=25, min_distance=20, max_distance=4000, current_distance=800, signal_quality=100)
+    gim = dict(q=_quat_pitch(-90.0), flags=64)
+    svc.session.handle(_from("DISTANCE_SENSOR", 1, 200, **rng))  # another component of the vehicle
+    svc.session.handle(_from("DISTANCE_SENSOR", 7, 1, **rng))  # another system
+    svc.session.handle(_from("GIMBAL_DEVICE_ATTITUDE_STATUS", 1, 191, **gim))  # another companion
+    svc.session.handle(_from("MOUNT_STATUS", 1, 154, pointing_a=-9000, pointing_b=0, pointing_c=0))
+    assert tel.rangefinder is None and tel.gimbal is None
+    svc.session.handle(_from("DISTANCE_SENSOR", 1, 1, **rng))  # the autopilot's own
+    svc.session.handle(_from("GIMBAL_DEVICE_ATTITUDE_STATUS", 1, 154, **gim))  # the gimbal device
+    assert tel.rangefinder is not None and tel.rangefinder.value == pytest.approx(8.0)
+    assert tel.gimbal is not None
