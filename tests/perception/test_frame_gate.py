@@ -7,6 +7,7 @@ verdict with a landing pixel (what issue 11 found). Fuzz: thousands of degenerat
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import cv2
@@ -145,3 +146,44 @@ def test_fuzz_frozen_sequences_of_a_real_frame_are_rejected_after_frozen_s():
     p = perception(frozen_s=0.5)
     got = [p.decide(all_safe(), i * 0.05, base.shape, frame=base) for i in range(200)]
     assert all(d.landing_px is None for d in got[11:])  # 0.55 s and later
+
+
+class _AllSafeBackend:
+    """A backend whose every output pixel is safe (for `payload replay` through the CLI)."""
+
+    name = "all-safe"
+    detail = ""
+    input = SPEC
+    outputs = (TensorSpec("probs", (1, SIZE, SIZE, 2), np.dtype(np.float32), 0.0, 0),)
+
+    def infer(self, _x: np.ndarray) -> InferenceResult:
+        return all_safe()
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("kind", ["black", "white", "grey"])
+def test_replay_of_a_degenerate_video_with_an_all_safe_model_is_unsafe(tmp_path, monkeypatch, capsys, kind):
+    """Issue 11's first finding: a black 640x480 video gave `safety prediction 1.00 -> SAFE`."""
+    from payload import cli
+    from payload.commands import replay
+
+    monkeypatch.setattr(replay, "open_model", lambda cfg: (_AllSafeBackend(), META, Path("all-safe")))
+    frame = degenerate_frames(np.random.default_rng(0))[kind]
+    video = tmp_path / f"{kind}.avi"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (640, 480))
+    for _ in range(8):
+        w.write(frame)
+    w.release()
+    report = tmp_path / "r.json"
+    out_video = tmp_path / "annotated.avi"
+    rc = cli.main(["replay", str(video), "--report", str(report), "--out", str(out_video)])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "safety prediction 0.00 -> UNSAFE" in out and "a landing pixel in 0 of 8 frames" in out
+    assert "frames rejected as untrustworthy" in out
+    data = json.loads(report.read_text())
+    assert sum(data["summary"]["gate_rejected"].values()) == 8
+    assert all(f["gate"] and f["landing_px"] is None for f in data["frames"])
+    assert out_video.stat().st_size > 0
