@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 from fake_fc import mav
-from svc_fakes import SwitchableSource
+from svc_fakes import SwitchableSource, scene
 from svc_harness import make_config, running
 
 from payload.config import LimitsConfig
@@ -109,3 +109,23 @@ def test_a_camera_that_goes_black_never_gives_a_target_live(fc):
         assert len(fc.of_type("STATUSTEXT", since=t_switch, )) <= 3  # once per state change, not per frame
         hb = fc.wait_for("HEARTBEAT", since=t_switch + 2.2, timeout=3)
         assert hb and hb[-1].msg.system_status == 5  # CRITICAL: no frame judged for stall_s
+
+
+def test_uniform_damaged_and_frozen_camera_frames_never_give_a_target_live(fc):
+    """Bright uniform, half-decoded (bright fill) and frozen frames: the fake model calls bright
+    pixels safe, so only the frame gate stands between them and a LANDING_TARGET."""
+    cam = SwitchableSource(fps=20)
+    frozen = scene(frame=1)
+    damaged = scene(frame=2)
+    damaged[80:] = 230  # the rest of the frame never decoded: a flat bright fill
+    phases = [("uniform", np.full((240, 320, 3), 200, np.uint8)), ("damaged", damaged), ("frozen", frozen)]
+    with running(make_config(fc.port), source=cam) as svc:
+        assert len(fc.wait_for("LANDING_TARGET", count=5, timeout=10)) >= 5
+        for name, img in phases:
+            cam.read = lambda img=img: (time.sleep(0.05), img)[1]
+            t0 = time.monotonic()
+            time.sleep(2.0)
+            grace = 1.0 + 0.35 if name == "frozen" else 0.35  # frozen: only after frame_gate.frozen_s
+            late = fc.of_type("LANDING_TARGET", since=t0 + grace)
+            assert not late, f"{len(late)} targets from {name} frames"
+            assert svc.health.frame_gate != "ok", name
