@@ -3,7 +3,7 @@
     python -m benchmarks.pipeline [--frames N] [--model M] [--backend litert|sleep:MS] [--threads T]
 
 Part 1: a 1920x1080 synthetic flight (textured ground, a moving hazard) into a 512x512 model input;
-median ms of decode, preprocess, postprocess (probabilities + thresholds), E1, E2, verdict,
+median ms of decode, preprocess, frame gate, postprocess (probabilities + thresholds), E1, E2, verdict,
 landing pixel and annotation, each alone, over N frames; and the sum preprocess..landing against
 the 5 ms target. The probability maps are synthetic (smooth field + hazards), so the post-processing
 sees realistic mask structure without depending on any model's quality.
@@ -72,7 +72,8 @@ def stage_costs(frames: list[np.ndarray], probs: list[np.ndarray], video: Path) 
     spec = TensorSpec("image", (1, M, M, 1), np.dtype(np.uint8), 1 / 255, 0)
     perception = Perception(ModelMetadata(), PerceptionConfig(theta_safe=0.5), spec)
     t: dict[str, list[float]] = {
-        k: [] for k in ("decode", "preprocess", "postprocess", "e1", "e2", "verdict", "landing", "annotate")
+        k: []
+        for k in ("decode", "preprocess", "gate", "postprocess", "e1", "e2", "verdict", "landing", "annotate")
     }
     cpu: list[float] = []
     cap = cv2.VideoCapture(str(video))
@@ -87,9 +88,9 @@ def stage_costs(frames: list[np.ndarray], probs: list[np.ndarray], video: Path) 
         c0 = time.thread_time()
         perception.preprocess(frame)
         t["preprocess"].append(perception.last_preprocess_ms)
-        d = perception.decide(InferenceResult({}, p, 0.0), i / 30, frame.shape)
+        d = perception.decide(InferenceResult({}, p, 0.0), i / 30, frame.shape, frame=frame)
         cpu.append((time.thread_time() - c0) * 1e3)
-        for k in ("postprocess", "e1", "e2", "verdict", "landing"):
+        for k in ("gate", "postprocess", "e1", "e2", "verdict", "landing"):
             t[k].append(d.timings_ms[k])
         t0 = time.perf_counter()
         annotate(frame, d, 3.4)
@@ -183,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
         cpu = costs.pop("cpu_preprocess_to_landing")
         for k, v in costs.items():
             print(f"  {k:<12} {v:7.3f}")
-        core = sum(costs[k] for k in ("preprocess", "postprocess", "e1", "e2", "verdict", "landing"))
+        core = sum(costs[k] for k in ("preprocess", "gate", "postprocess", "e1", "e2", "verdict", "landing"))
         print(
             f"  preprocess..landing {core:.3f} ms wall (target < 5 ms: {'met' if core < 5 else 'NOT met'}), "
             f"{cpu:.3f} ms CPU time of the calling thread (OpenCV may use a second thread)"

@@ -57,7 +57,7 @@ class FrameGateConfig:
     bright_level: int = 245  # grey level at or above which a pixel counts as clipped bright
     max_dark_fraction: float = 0.4  # more clipped-dark pixels than this: underexposed
     max_bright_fraction: float = 0.4  # more clipped-bright pixels than this: overexposed
-    min_contrast: float = 6.0  # grey-level standard deviation (320 px working copy)
+    min_contrast: float = 4.0  # grey-level standard deviation (320 px working copy)
     min_detail: float = 2.0  # mean |Laplacian| (320 px working copy): lower is too flat or blurred
     min_correlation: float = 0.3  # neighbour correlation: lower is pixel noise, not a scene
     min_isotropy: float = 0.1  # min/max of the x and y gradients: lower is 1-D stripes

@@ -29,7 +29,7 @@ from payload.config import FrameGateConfig
 
 WORK_SIDE = 320  # the statistics' working resolution (long side, px)
 BLOCK = 8  # flat-block size at the working resolution (48 px at 1920 wide)
-FROZEN_STEP_SIDE = 320  # the frozen check compares a strided (not averaged: noise kept) copy
+FROZEN_STEP_SIDE = 160  # the frozen check compares a strided (not averaged: noise kept) copy
 
 
 @dataclass(frozen=True)
@@ -52,11 +52,11 @@ class FrameStats:
 def work_gray(frame: np.ndarray) -> np.ndarray:
     """A float32 grey copy with long side WORK_SIDE (area-averaged), of a BGR/BGRA/grey uint8 frame."""
     img = frame
-    if img.ndim == 3 and img.shape[2] == 1:
-        img = img[:, :, 0]
-    if img.ndim == 3:
+    if img.ndim == 3 and img.shape[2] in (3, 4):  # grey first: resizing one channel is 3x cheaper
         code = cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
-        img = cv2.cvtColor(np.ascontiguousarray(img[:, :, :4] if img.shape[2] >= 4 else img[:, :, :3]), code)
+        img = cv2.cvtColor(np.ascontiguousarray(img), code)
+    elif img.ndim == 3:
+        img = np.ascontiguousarray(img[:, :, 0])
     h, w = img.shape
     scale = WORK_SIDE / max(h, w)
     if scale < 1:
@@ -66,31 +66,32 @@ def work_gray(frame: np.ndarray) -> np.ndarray:
 
 
 def frame_stats(g: np.ndarray, dark_level: int = 10, bright_level: int = 245) -> FrameStats:
-    """The gate's statistics of a working grey image (see `work_gray`)."""
+    """The gate's statistics of a working grey image (see `work_gray`); about a millisecond."""
     h, w = g.shape
     n = g.size
     dark = float(np.count_nonzero(g <= dark_level)) / n
     bright = float(np.count_nonzero(g >= bright_level)) / n
-    contrast = float(g.std())
+    var = float(g.var())
+    contrast = var**0.5
     detail = float(np.abs(cv2.Laplacian(g, cv2.CV_32F, ksize=1)).mean()) if min(h, w) >= 3 else 0.0
-    gx = float(np.abs(np.diff(g, axis=1)).mean()) if w > 1 else 0.0
-    gy = float(np.abs(np.diff(g, axis=0)).mean()) if h > 1 else 0.0
+    dx = np.diff(g, axis=1) if w > 1 else np.zeros((h, 1), np.float32)
+    dy = np.abs(np.diff(g, axis=0)) if h > 1 else np.zeros((1, w), np.float32)
+    gx, gy = float(np.abs(dx).mean()), float(dy.mean())
     isotropy = min(gx, gy) / max(gx, gy) if max(gx, gy) > 0 else 0.0
-    a, b = g[:, :-1].ravel(), g[:, 1:].ravel()
-    sa, sb = float(a.std()), float(b.std())
-    corr = float(np.mean((a - a.mean()) * (b - b.mean())) / (sa * sb)) if sa > 0 and sb > 0 else 1.0
+    # neighbour correlation from var(a - b) = var(a) + var(b) - 2 cov(a, b), with var(a) ~ var(b) ~ var
+    corr = 1.0 - float(dx.var()) / (2.0 * var) if var > 0 else 1.0
     bh, bw = h // BLOCK, w // BLOCK
     if bh and bw:
-        blocks = g[: bh * BLOCK, : bw * BLOCK].reshape(bh, BLOCK, bw, BLOCK)
-        std = blocks.std(axis=(1, 3))
-        mean = blocks.mean(axis=(1, 3))
+        sub = g[: bh * BLOCK, : bw * BLOCK]
+        mean = cv2.resize(sub, (bw, bh), interpolation=cv2.INTER_AREA)  # exact block means
+        mean_sq = cv2.resize(sub * sub, (bw, bh), interpolation=cv2.INTER_AREA)
+        flat_std = mean_sq - mean * mean < 0.25  # block std < 0.5
         clipped = (mean <= dark_level) | (mean >= bright_level)  # counted by exposure instead
-        flat = float(np.count_nonzero((std < 0.5) & ~clipped)) / std.size
+        flat = float(np.count_nonzero(flat_std & ~clipped)) / mean.size
     else:
         flat = 0.0
-    rows = np.abs(np.diff(g, axis=0)).mean(axis=1) if h > 2 else np.zeros(1)
-    med = float(np.median(rows))
-    tear = float(rows.max()) / max(med, 1.0)
+    rows = dy.mean(axis=1) if h > 2 else np.zeros(1)
+    tear = float(rows.max()) / max(float(np.median(rows)), 1.0)
     return FrameStats(dark, bright, contrast, detail, isotropy, corr, flat, tear)
 
 

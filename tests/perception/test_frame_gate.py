@@ -187,3 +187,14 @@ def test_replay_of_a_degenerate_video_with_an_all_safe_model_is_unsafe(tmp_path,
     assert sum(data["summary"]["gate_rejected"].values()) == 8
     assert all(f["gate"] and f["landing_px"] is None for f in data["frames"])
     assert out_video.stat().st_size > 0
+
+
+@pytest.mark.parametrize("key,value", [("frame_gate.max_dark_fraction", "1.5"), ("frame_gate.frozen_s", "-1"),
+                                       ("frame_gate.dark_level", "250"), ("limits.max_off_nadir_deg", "95"),
+                                       ("limits.min_height_m", "0"), ("camera.latency_ms", "-5")])
+def test_bad_gate_and_limit_values_are_config_errors_naming_the_key(key, value):
+    from payload.config import load_config
+    from payload.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=key.split(".")[1]):
+        load_config(None, [(key, value)])
