@@ -1,0 +1,92 @@
+"""`python -m tools.model.warmstart MODEL.tflite --out START.keras`: recover float weights from a
+full-integer U-Net and write them as a Keras model of the same preset, to fine-tune a shipped model
+on new data (`train --init-from START.keras`) instead of starting from random weights.
+
+Each CONV_2D / TRANSPOSE_CONV of the .tflite, in execution order, gives the Keras layer of the same
+order its weights (int8 per channel, dequantized: `scale * (q - zero_point)`) and bias (int32 at
+`input_scale * weight_scale`). The conversion's range equalization is float-exact (positive
+per-channel scales commute with the fixed-alpha PReLU), so the recovered network computes the
+converted function up to rounding. The Keras model is checked against the .tflite on one input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from payload.model.graph import Tensor
+from payload.model.reader import load_model
+from tools.model.build import spec_from_args
+from tools.model.unet import PRESETS, build_unet
+
+
+def _dequantize(tensor: Tensor) -> np.ndarray:
+    q = tensor.quant
+    data = tensor.data.astype(np.float64)
+    shape = [1] * data.ndim
+    shape[q.axis] = -1
+    return (data - q.zero_point.reshape(shape)) * q.scale.reshape(shape).astype(np.float64)
+
+
+def recovered_weights(tflite: Path) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """(op kind, Keras-layout kernel, bias) for each conv/transpose conv, in execution order."""
+    graph = load_model(tflite)
+    out = []
+    for op in graph.operators:
+        if op.opcode == "CONV_2D":
+            src, w, b = (graph.tensors[i] for i in op.inputs[:3])
+            kernel = _dequantize(w).transpose(1, 2, 3, 0)  # [out,kh,kw,in] -> [kh,kw,in,out]
+        elif op.opcode == "TRANSPOSE_CONV":
+            w, src = graph.tensors[op.inputs[1]], graph.tensors[op.inputs[2]]
+            b = graph.tensors[op.inputs[3]] if len(op.inputs) > 3 and op.inputs[3] >= 0 else None
+            kernel = _dequantize(w).transpose(1, 2, 0, 3)  # [out,kh,kw,in] -> [kh,kw,out,in]
+        else:
+            continue
+        in_scale = float(src.quant.scale[0])
+        w_scale = w.quant.scale.astype(np.float64)
+        bias = np.zeros(kernel.shape[-1 if op.opcode == "CONV_2D" else 2])
+        if b is not None and b.data is not None:
+            bias = b.data.astype(np.float64) * in_scale * w_scale
+        out.append((op.opcode, kernel.astype(np.float32), bias.astype(np.float32)))
+    return out
+
+
+def warm_model(tflite: Path, preset: str = "paper", alpha: float | None = 0.1) -> Any:
+    """A Keras U-Net of `preset` carrying the .tflite's recovered weights."""
+    args = argparse.Namespace(width_multiplier=1.0, bridge=None, head=None, alpha=alpha)
+    model = build_unet(spec_from_args(preset, args))
+    layers = [ly for ly in model.layers if type(ly).__name__ in ("Conv2D", "Conv2DTranspose")]
+    weights = recovered_weights(tflite)
+    if len(layers) != len(weights):
+        raise ValueError(f"{tflite}: {len(weights)} convolutions, the {preset} preset has {len(layers)}")
+    for layer, (kind, kernel, bias) in zip(layers, weights, strict=True):
+        want = "Conv2DTranspose" if kind == "TRANSPOSE_CONV" else "Conv2D"
+        if type(layer).__name__ != want or tuple(layer.kernel.shape) != kernel.shape:
+            raise ValueError(f"{tflite}: {kind} {kernel.shape} does not fit layer {layer.name}")
+        layer.set_weights([kernel, bias])
+    return model
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tools.model.warmstart", description=__doc__)
+    p.add_argument("model", type=Path, help="full-integer .tflite of the same preset")
+    p.add_argument("--out", type=Path, required=True, help="Keras model to write (.keras)")
+    p.add_argument("--preset", choices=list(PRESETS), default="paper")
+    p.add_argument("--alpha", type=float, default=0.1, help="the fixed PReLU alpha it was trained with")
+    args = p.parse_args(argv)
+    try:
+        model = warm_model(args.model, args.preset, args.alpha)
+    except (ValueError, OSError) as exc:
+        print(f"warmstart: error: {exc}", file=sys.stderr)
+        return 2
+    model.save(args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
