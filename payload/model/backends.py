@@ -23,6 +23,7 @@ import numpy as np
 
 from payload.errors import BackendUnavailable, InputError, ModelError, PayloadError
 from payload.model.backend import Backend, InferenceResult, TensorSpec
+from payload.model.graph import unique_names
 
 log = logging.getLogger(__name__)
 
@@ -147,14 +148,6 @@ def _spec_of(tensor: Any) -> TensorSpec:
     return TensorSpec(tensor.name, tuple(int(d) for d in tensor.shape), np.dtype(tensor.dtype), scale, zp)
 
 
-def _unique(details: list[dict[str, Any]]) -> list[str]:
-    """Output names; a repeated name gets `:tensor_index`, as the executor names it."""
-    out: list[str] = []
-    for d in details:
-        out.append(f"{d['name']}:{d['index']}" if d["name"] in out else d["name"])
-    return out
-
-
 def import_litert() -> Any:
     """The `ai_edge_litert.interpreter` module, or BackendUnavailable saying what to install."""
     try:
@@ -213,7 +206,7 @@ class LiteRTBackend(Backend):
         self.input = _spec_from_details(ins[0])
         outs = self._interp.get_output_details()
         self._out_index = [d["index"] for d in outs]
-        names = _unique(outs)
+        names = unique_names((d["name"], d["index"]) for d in outs)
         self.outputs = [
             _spec_from_details(d, name) for d, name in zip(outs, names, strict=True)
         ]

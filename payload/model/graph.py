@@ -6,10 +6,14 @@ This module is the contract between `payload.model.reader` (flatbuffer -> Graph)
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+# A prepared op: its input arrays (constants included, None for an absent optional input) -> its outputs.
+Kernel = Callable[[list[np.ndarray | None]], list[np.ndarray]]
 
 
 @dataclass(frozen=True)
@@ -85,3 +89,17 @@ class Graph:
 
     def output_tensors(self) -> list[Tensor]:
         return [self.tensors[i] for i in self.outputs]
+
+
+def op_label(op: Operator) -> str:
+    """`op 3 CONV_2D v3`: how errors and profiles name an operator."""
+    return f"op {op.index} {op.opcode} v{op.version}"
+
+
+def unique_names(named: Iterable[tuple[str, int]]) -> list[str]:
+    """Names of (name, index) pairs in order; a repeated name gets `:index` (how outputs are keyed)."""
+    names: list[str] = []
+    for name, i in named:
+        name = name or f"tensor_{i}"
+        names.append(f"{name}:{i}" if name in names else name)
+    return names

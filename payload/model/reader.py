@@ -4,7 +4,7 @@ Parsing uses the `tflite` package (flatc-generated readers, a core dependency). 
 is checked against the file size before it is iterated, every buffer against the file bounds, and
 any exception the flatbuffers readers raise on garbage is converted to `ModelError`.
 
-`load_model` = `parse_model` (structure) + `validate_graph` (can the numpy emulator run it).
+`load_model` = `parse_model` (structure) + `payload.model.checks.validate_graph` (can the emulator run it).
 """
 
 from __future__ import annotations
@@ -23,12 +23,12 @@ from tflite.Padding import Padding
 from tflite.TensorType import TensorType
 
 from payload.errors import ModelError
+from payload.model.checks import validate_graph
 from payload.model.graph import Graph, Operator, Quantization, Tensor
 
 FILE_IDENTIFIER = b"TFL3"
 MAX_FILE_BYTES = 2**31 - 1  # flatbuffers' uoffset limit; larger files are not valid single flatbuffers
 MAX_ELEMENTS = 2**31 - 1  # per tensor, as TFLite's int32 dims allow
-MAX_ACTIVATION_ELEMENTS = 2**28  # per non-constant tensor the emulator will run (1 GiB of int32)
 
 # TensorType enum value -> numpy dtype (only types a model we can describe may contain).
 TENSOR_TYPES: dict[int, np.dtype] = {
@@ -322,117 +322,3 @@ def _option_fields(cls: type) -> list[str]:
             if callable(f) and not m.startswith("_") and not _SKIP_METHODS.match(m)
         ]
     return _FIELDS_CACHE[cls]
-
-
-# --------------------------------------------------------------------------------------------------
-# Validation: can the numpy emulator (and an 8-bit accelerator) run this graph?
-
-EIGHT_BIT = (np.dtype(np.int8), np.dtype(np.uint8))
-_INT_CONSTANT_OK = (np.dtype(np.int32), np.dtype(np.int64))
-
-
-def validate_graph(graph: Graph) -> None:
-    """Raise ModelError naming the op or tensor if the graph is not a static, 8-bit, supported model."""
-    from payload.model.ops import SUPPORTED  # ops imports kernels; keep the reader importable alone
-
-    n = len(graph.tensors)
-    for role, idxs in (("input", graph.inputs), ("output", graph.outputs)):
-        for i in idxs:
-            if not 0 <= i < n:
-                raise ModelError(f"model {role} refers to tensor {i}, which does not exist ({n} tensors)")
-    for t in graph.tensors:
-        if t.shape_signature is not None and any(d < 0 for d in t.shape_signature):
-            raise ModelError(
-                f"tensor {t.name!r} has a dynamic shape (shape_signature {list(t.shape_signature)}); "
-                "export the model with a fixed batch size and input size"
-            )
-    for t in graph.tensors:
-        if not t.is_constant and 0 in t.shape:
-            raise ModelError(f"tensor {t.name!r} is empty (shape {list(t.shape)})")
-        if not t.is_constant and int(np.prod(t.shape, dtype=np.int64)) > MAX_ACTIVATION_ELEMENTS:
-            raise ModelError(
-                f"tensor {t.name!r} has {int(np.prod(t.shape, dtype=np.int64))} elements, too large to run"
-            )
-    produced = set(graph.inputs)
-    for op in graph.operators:
-        where = f"op {op.index} {op.opcode}"
-        if op.opcode == "CUSTOM":
-            code = op.options.get("custom_code", "")
-            hint = "; an Edge TPU-compiled model runs on the edgetpu backend" if "edgetpu" in code else ""
-            raise ModelError(f"{where}: custom operator {code!r} is not supported by the numpy runtime{hint}")
-        if op.opcode not in SUPPORTED:
-            raise ModelError(f"{where}: operator {op.opcode} is not supported by the numpy runtime")
-        if op.version not in SUPPORTED[op.opcode]:
-            raise ModelError(
-                f"{where}: version {op.version} is not supported (supported: {list(SUPPORTED[op.opcode])})"
-            )
-        for i in op.inputs + op.outputs:
-            if i != -1 and not 0 <= i < n:
-                raise ModelError(f"{where}: refers to tensor {i}, which does not exist ({n} tensors)")
-        if not op.outputs or -1 in op.outputs:
-            raise ModelError(f"{where}: has a missing output tensor")
-        for i in op.inputs:
-            if i == -1:
-                continue
-            t = graph.tensors[i]
-            if not t.is_constant and i not in produced:
-                raise ModelError(f"{where}: input tensor {t.name!r} is used before any op produces it")
-        for i in op.outputs:
-            if i in produced or graph.tensors[i].is_constant:
-                raise ModelError(f"{where}: output tensor {graph.tensors[i].name!r} is written twice")
-            produced.add(i)
-        _check_types(graph, op, where)
-    for i in graph.outputs:
-        if i not in produced and not graph.tensors[i].is_constant:
-            raise ModelError(f"model output {graph.tensors[i].name!r} is never produced")
-
-
-def _check_types(graph: Graph, op: Operator, where: str) -> None:
-    def describe(t: Tensor) -> str:
-        return f"tensor {t.name!r} is {t.dtype.name}"
-
-    for pos, i in enumerate(op.inputs):
-        if i == -1:
-            continue
-        t = graph.tensors[i]
-        if t.is_constant:
-            if t.dtype in EIGHT_BIT or t.dtype in _INT_CONSTANT_OK:
-                continue
-            raise ModelError(
-                f"{where}: constant {describe(t)}; float ops are not supported (quantize the model)"
-            )
-        if op.opcode == "QUANTIZE" and pos == 0 and t.dtype == np.float32:
-            continue
-        _check_activation(t, where, "input")
-    for i in op.outputs:
-        t = graph.tensors[i]
-        if op.opcode == "DEQUANTIZE" and t.dtype == np.float32:
-            continue
-        _check_activation(t, where, "output")
-
-
-def _check_activation(t: Tensor, where: str, role: str) -> None:
-    if t.dtype == np.float32 or t.dtype == np.float16 or t.dtype == np.float64:
-        raise ModelError(
-            f"{where}: {role} tensor {t.name!r} is {t.dtype.name}; float ops are not supported "
-            "(convert with full-integer quantization)"
-        )
-    if t.dtype not in EIGHT_BIT:
-        raise ModelError(
-            f"{where}: {role} tensor {t.name!r} is {t.dtype.name}; only 8-bit activations are supported"
-        )
-    q = t.quant
-    if q is None:
-        raise ModelError(f"{where}: {role} tensor {t.name!r} has no quantization parameters")
-    if q.per_channel:
-        raise ModelError(
-            f"{where}: {role} tensor {t.name!r} is per-channel quantized; activations must be per-tensor"
-        )
-    scale, zp = float(q.scale[0]), int(q.zero_point[0])
-    lo, hi = (-128, 127) if t.dtype == np.int8 else (0, 255)
-    if not (np.isfinite(scale) and scale > 0):
-        raise ModelError(f"{where}: {role} tensor {t.name!r} has invalid scale {scale}")
-    if not lo <= zp <= hi:
-        raise ModelError(
-            f"{where}: {role} tensor {t.name!r} zero point {zp} is outside the {t.dtype.name} range"
-        )

@@ -13,8 +13,9 @@ from typing import Any
 import numpy as np
 
 from payload.errors import ModelError
+from payload.model.checks import check_dataflow, validate_graph
 from payload.model.edgetpu import EdgeTPUReport, edgetpu_report
-from payload.model.executor import plan_buffers, validate_graph
+from payload.model.executor import plan_buffers
 from payload.model.graph import Graph, Operator, Tensor
 
 
@@ -113,7 +114,7 @@ def _op_macs(op: Operator, graph: Graph) -> int:
 
 def summarize(graph: Graph) -> ModelSummary:
     """The summary of a loaded graph (validates the dataflow first)."""
-    validate_graph(graph)
+    check_dataflow(graph)
     counts: Counter[tuple[str, int]] = Counter()
     macs: Counter[tuple[str, int]] = Counter()
     for op in graph.operators:
@@ -138,10 +139,8 @@ def summarize(graph: Graph) -> ModelSummary:
 
 
 def _numpy_verdict(graph: Graph) -> str:
-    from payload.model.reader import validate_graph as emulator_check
-
     try:
-        emulator_check(graph)
+        validate_graph(graph)
     except ModelError as exc:
         return f"cannot run: {exc}"
     return "runs"

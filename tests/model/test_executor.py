@@ -12,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from payload.errors import InputError, ModelError
-from payload.model.executor import Executor, plan_buffers, validate_graph
+from payload.model.checks import check_dataflow
+from payload.model.executor import Executor, plan_buffers
 from payload.model.graph import Graph, Operator, Quantization, Tensor
 
 Q = Quantization(np.array([0.5], np.float32), np.array([0], np.int64))
@@ -132,7 +133,7 @@ def test_graph_reading_an_unwritten_tensor_is_rejected():
     g = chain_graph()
     g.operators[0], g.operators[1] = g.operators[1], g.operators[0]  # NEG now reads `a` too early
     with pytest.raises(ModelError, match="reads tensor 2 'a' before any op writes it"):
-        validate_graph(g)
+        check_dataflow(g)
 
 
 def test_graph_with_bad_indices_is_rejected():
@@ -143,7 +144,7 @@ def test_graph_with_bad_indices_is_rejected():
     g = chain_graph()
     g.operators[0] = Operator(0, "ADD", 1, (0, 1), (1,))
     with pytest.raises(ModelError, match="writes constant tensor 1 'c'"):
-        validate_graph(g)
+        check_dataflow(g)
 
 
 def test_kernel_output_not_matching_the_model_is_a_model_error():
@@ -168,7 +169,7 @@ def test_prepare_failure_becomes_a_model_error_naming_the_op():
 def test_default_prepare_refuses_ops_outside_the_kernel_table():
     g = chain_graph()
     g.operators[1] = Operator(1, "NOT_AN_OP", 1, (2,), (3,))
-    with pytest.raises(ModelError, match="op 1 NOT_AN_OP v1: operator not supported by the numpy backend"):
+    with pytest.raises(ModelError, match="op 1 NOT_AN_OP: operator NOT_AN_OP is not supported"):
         Executor(g)
 
 
@@ -201,9 +202,9 @@ def test_plan_never_releases_a_tensor_that_is_read_later(data):
     assert plan.peak_bytes <= plan.total_bytes
 
 
-def relu_graph(channels: int = 3) -> Graph:
+def relu_graph(channels: int = 3, alpha=None) -> Graph:
     x = Tensor(0, "x", (1, 5, 7, channels), np.dtype(np.int8), Q)
-    alpha = np.arange(channels, dtype=np.int8)[None, None]
+    alpha = np.arange(channels, dtype=np.int8)[None, None] if alpha is None else alpha
     a = Tensor(1, "alpha", (1, 1, channels), np.dtype(np.int8), Q, alpha)
     y = Tensor(2, "y", (1, 5, 7, channels), np.dtype(np.int8), Q)
     return Graph([x, a, y], [Operator(0, "PRELU", 1, (0, 1), (2,))], inputs=(0,), outputs=(2,))
@@ -221,31 +222,64 @@ def toy_prelu(op, graph):
 
 @settings(max_examples=30, deadline=None)
 @given(st.integers(1, 6), st.integers(0, 2**32 - 1))
-def test_elementwise_ops_become_exact_lookup_tables(channels, seed):
-    g = relu_graph(channels)
-    fast = Executor(g, prepare=toy_prelu)
-    slow = Executor(g, prepare=toy_prelu, lookup_tables=False)
+def test_prelu_with_per_channel_alpha_becomes_an_exact_lookup_table(channels, seed):
+    rng = np.random.default_rng(seed)
+    g = relu_graph(channels, rng.integers(-128, 128, (1, 1, channels)).astype(np.int8))
+    fast = Executor(g)
+    slow = Executor(g, lookup_tables=False)
     assert fast.lut_ops == [0] and slow.lut_ops == []
-    x = np.random.default_rng(seed).integers(-128, 128, (1, 5, 7, channels), dtype=np.int8)
+    x = rng.integers(-128, 128, (1, 5, 7, channels), dtype=np.int8)
     np.testing.assert_array_equal(fast.run([x])["y"], slow.run([x])["y"])
 
 
-def test_position_dependent_kernel_is_not_tabled():
-    """A kernel whose output depends on where a value sits must keep running as itself."""
-
-    def positional(op, graph):
-        def run(inputs):
-            x = inputs[0].astype(np.int16)
-            ramp = np.arange(x.size, dtype=np.int16).reshape(x.shape) % 3
-            return [(x // 2 + ramp).clip(-128, 127).astype(np.int8)]
-
-        return run
-
+def test_injected_kernels_run_as_given():
+    """Tables are built by the numpy ops from their own kernel; an injected kernel is never replaced."""
     g = relu_graph(2)
-    ex = Executor(g, prepare=positional)
+    ex = Executor(g, prepare=toy_prelu)
     assert ex.lut_ops == []
-    x = np.full((1, 5, 7, 2), 10, np.int8)
-    assert np.unique(ex.run([x])["y"]).size == 3
+    x = np.full((1, 5, 7, 2), -8, np.int8)
+    np.testing.assert_array_equal(ex.run([x])["y"], toy_prelu(None, g)([x, g.tensors[1].data])[0])
+
+
+def _unary_graph(opcode: str, dtype_in, dtype_out, q_out, options=None) -> Graph:
+    zp_in = np.array([-7 if dtype_in == np.int8 else 120], np.int64)
+    x = Tensor(0, "x", (1, 16, 16, 3), np.dtype(dtype_in), Quantization(np.array([0.031], np.float32), zp_in))
+    y = Tensor(1, "y", (1, 16, 16, 3), np.dtype(dtype_out), q_out)
+    return Graph([x, y], [Operator(0, opcode, 1, (0,), (1,), options or {})], inputs=(0,), outputs=(1,))
+
+
+Q_OUT = Quantization(np.array([0.017], np.float32), np.array([-90], np.int64))
+Q_SIG = Quantization(np.array([1 / 256], np.float32), np.array([-128], np.int64))
+
+
+@pytest.mark.parametrize(
+    ("opcode", "dtype_in", "dtype_out", "q_out", "options"),
+    [
+        ("RELU", np.int8, np.int8, Q_OUT, None),
+        ("RELU6", np.int8, np.int8, Q_OUT, None),
+        ("RELU_N1_TO_1", np.int8, np.int8, Q_OUT, None),
+        ("LEAKY_RELU", np.int8, np.int8, Q_OUT, {"alpha": 0.3}),
+        ("LOGISTIC", np.int8, np.int8, Q_SIG, None),
+        ("QUANTIZE", np.uint8, np.int8, Q_OUT, None),
+        ("QUANTIZE", np.int8, np.int8, Q_OUT, None),
+    ],
+)
+def test_unary_8bit_ops_run_as_tables_equal_to_their_kernel_on_every_value(
+    opcode, dtype_in, dtype_out, q_out, options
+):
+    g = _unary_graph(opcode, dtype_in, dtype_out, q_out, options)
+    fast, slow = Executor(g), Executor(g, lookup_tables=False)
+    assert fast.lut_ops == [0] and slow.lut_ops == []
+    values = np.arange(256, dtype=np.uint8).view(dtype_in).reshape(1, 16, 16, 1).repeat(3, axis=3)
+    np.testing.assert_array_equal(fast.run([values])["y"], slow.run([values])["y"])
+
+
+def test_prelu_with_a_non_constant_alpha_is_not_tabled():
+    x = Tensor(0, "x", (1, 4, 4, 2), np.dtype(np.int8), Q)
+    a = Tensor(1, "alpha", (1, 4, 4, 2), np.dtype(np.int8), Q)
+    y = Tensor(2, "y", (1, 4, 4, 2), np.dtype(np.int8), Q)
+    g = Graph([x, a, y], [Operator(0, "PRELU", 1, (0, 1), (2,))], inputs=(0, 1), outputs=(2,))
+    assert Executor(g).lut_ops == []
 
 
 def test_real_prelu_kernel_tables_match_the_kernel():
@@ -282,12 +316,15 @@ def test_two_class_softmax_table_matches_the_kernel_on_every_pair(beta):
 @settings(max_examples=40, deadline=None)
 @given(st.integers(1, 70), st.sampled_from([(1, 3, 5), (1, 2, 3, 4), (3, 7)]), st.integers(0, 2**32 - 1))
 def test_opencv_and_numpy_lookups_agree(channels, lead, seed):
-    from payload.model.executor import _cv2_lookup, _numpy_lookup
+    from payload.model.kernels.activations import lookup_per_channel
+    from payload.model.lut import _cv2_lookup
 
     rng = np.random.default_rng(seed)
     table = rng.integers(-128, 128, (channels, 256)).astype(np.int8)
     shape = (*lead, channels)
     x = rng.integers(-128, 128, shape).astype(np.int8)
     expected = table[np.arange(channels), x.view(np.uint8)]  # table[c, byte] per element
-    np.testing.assert_array_equal(_numpy_lookup(table)([x])[0], expected)
+    np.testing.assert_array_equal(lookup_per_channel(x, table), expected)
     np.testing.assert_array_equal(_cv2_lookup(table, shape)([x])[0], expected)
+    one = table[:1]  # one table for every channel
+    np.testing.assert_array_equal(_cv2_lookup(one, shape)([x])[0], one[0][x.view(np.uint8)])

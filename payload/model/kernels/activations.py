@@ -79,4 +79,4 @@ def lookup_per_channel(x: np.ndarray, tables: np.ndarray) -> np.ndarray:
     idx = x.view(np.uint8).astype(np.intp)
     if c > 1:
         idx += np.arange(c, dtype=np.intp) * 256
-    return tables.ravel()[idx]
+    return tables.ravel().take(idx)
