@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from payload.errors import ConfigError
+from payload.model import BACKEND_KINDS
 
 
 @dataclass
@@ -244,7 +245,7 @@ def load_config(path: str | Path | None = None, overrides: typing.Iterable[tuple
 
 
 _CHOICES = {
-    "model.backend": ("auto", "edgetpu", "litert", "numpy"),
+    "model.backend": BACKEND_KINDS,
     "mavlink.frame": ("BODY_FRD", "LOCAL_FRD"),
     "mavlink.px4_mode": ("off", "tangents", "local_ned"),
 }

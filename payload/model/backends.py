@@ -22,12 +22,12 @@ from typing import Any
 import numpy as np
 
 from payload.errors import BackendUnavailable, InputError, ModelError, PayloadError
+from payload.model import BACKEND_KINDS as KINDS
 from payload.model.backend import Backend, InferenceResult, TensorSpec
 from payload.model.graph import unique_names
 
 log = logging.getLogger(__name__)
 
-KINDS = ("auto", "edgetpu", "litert", "numpy")
 RESOLVERS = ("default", "ref", "builtin")  # default = optimized builtins + XNNPACK
 EDGETPU_LIBRARY = "libedgetpu.so.1"
 NUMPY_BLAS_THREADS = 1  # `threads` is for LiteRT; see NumpyBackend for why numpy's BLAS gets one

@@ -14,10 +14,10 @@ from typing import Any
 import numpy as np
 
 from payload.model.graph import Graph, Operator, Tensor
+from payload.model.kernels.quant import QRANGE
 
 ON_CHIP_CACHE_BYTES = 8 * 1024 * 1024  # ~8 MiB of SRAM for cached parameters
 SOFTMAX_MAX_ELEMENTS = 16000
-EIGHT_BIT = (np.dtype(np.int8), np.dtype(np.uint8))
 
 # The op table. Ops not listed (LEAKY_RELU, DEQUANTIZE, float ops, ...) stay on the CPU.
 SUPPORTED_OPS = frozenset(
@@ -122,7 +122,7 @@ def _tensor_problem(t: Tensor) -> str:
 
 
 def _activation_problem(t: Tensor) -> str:
-    if np.dtype(t.dtype) not in EIGHT_BIT:
+    if np.dtype(t.dtype) not in QRANGE:
         return f"tensor '{t.name}' is {np.dtype(t.dtype).name}; the Edge TPU runs 8-bit tensors only"
     if t.quant is None:
         return f"tensor '{t.name}' is not quantized"

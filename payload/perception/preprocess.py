@@ -58,11 +58,6 @@ class CropGeometry:
         """Model pixels per source pixel, vertically."""
         return self.model_h / self.crop_h
 
-    @property
-    def source_px_per_model_px(self) -> float:
-        """Conservative (smallest) source length of one model pixel: for converting clearances."""
-        return min(1.0 / self.sx, 1.0 / self.sy)
-
     def to_source(self, x: np.ndarray | float, y: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
         """Model pixel coordinates -> source pixel coordinates."""
         u = self.x0 + (np.asarray(x, dtype=np.float64) + 0.5) / self.sx - 0.5

@@ -6,7 +6,7 @@ import numpy as np
 
 from payload.model.graph import Kernel, Tensor
 from payload.model.kernels import conv
-from payload.model.kernels.quant import QRANGE, quantize_multiplier
+from payload.model.kernels.quant import QRANGE, quantize_multipliers
 from payload.model.ops.context import Ctx
 
 
@@ -37,11 +37,11 @@ def _conv_requant(c: Ctx, x: Tensor, w_scales: np.ndarray, out: Tensor, per_chan
         if np.any(w_scales != w_scales[0]):
             raise c.fail("uint8 convolutions need per-tensor weights")
         reals = [float(np.float32(s_in) * np.float32(w_scales[0])) / float(s_out)] * len(w_scales)
-    pairs = [quantize_multiplier(r) for r in reals]
+    multiplier, shift = quantize_multipliers(np.array(reals, dtype=np.float64))
     lo, hi = c.activation(out)
     return conv.Requant(
-        multiplier=np.array([p[0] for p in pairs], dtype=np.int64),
-        shift=np.array([p[1] for p in pairs], dtype=np.int64),
+        multiplier=multiplier,
+        shift=shift,
         zero_point=zp_out,
         lo=lo,
         hi=hi,
