@@ -122,7 +122,8 @@ def throughput(
     video: Path, frames: list[np.ndarray], model: Path, backend_kind: str, threads: int, rounds: int
 ) -> dict:
     """Alternate bare-loop and replay runs `rounds` times (the machine's load drifts); medians."""
-    from payload.commands.replay import Progress, replay
+    from payload.commands.common import Progress
+    from payload.commands.replay import replay
     from payload.model.backends import open_backend
     from payload.perception.pipeline import Perception
     from payload.perception.video import VideoReader

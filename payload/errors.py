@@ -1,5 +1,9 @@
 """Error types whose message is shown to the user as one line (the CLI exits 2 on them)."""
 
+from __future__ import annotations
+
+from pathlib import Path
+
 
 class PayloadError(Exception):
     """Base of every error the CLI reports as a one-line message and exit code 2."""
@@ -19,3 +23,9 @@ class InputError(PayloadError):
 
 class ConfigError(PayloadError):
     """A configuration key or value is unknown or invalid."""
+
+
+def not_a_model_file(path: str | Path) -> ModelError:
+    """The error for a model path that is not a file: missing, or a folder."""
+    what = "is a folder, not a .tflite file" if Path(path).is_dir() else "no such file"
+    return ModelError(f"model {path}: {what}")

@@ -20,7 +20,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from payload.model.backends import not_a_model_file
+    from payload.errors import not_a_model_file
     from payload.model.reader import load_model
     from payload.model.summary import format_text, summarize
 

@@ -8,7 +8,6 @@ inference and post-processing run overlapped (`payload.perception.runner`).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -17,106 +16,23 @@ from typing import Any
 import cv2
 
 from payload import paths
-from payload.config import Config, load_config, parse_override
-from payload.errors import InputError, ModelError
+from payload.commands.common import (
+    Progress,
+    add_model_options,
+    add_perception_options,
+    check_writable,
+    config_from_args,
+    open_model,
+    write_json,
+)
+from payload.config import Config
+from payload.errors import InputError
 from payload.model.backend import Backend, InferenceResult
-from payload.model.metadata import ModelMetadata, load_metadata
+from payload.model.metadata import ModelMetadata
 from payload.perception.pipeline import FrameDecision, Perception
 from payload.perception.report import frame_record, percentiles
 from payload.perception.runner import FrameItem, RunStats, run_video
 from payload.perception.video import VideoReader
-
-BACKENDS = ("auto", "edgetpu", "litert", "numpy")
-
-
-def add_model_options(p: argparse.ArgumentParser) -> None:
-    """--model/--backend/--threads and the generic --config/--set (shared with `payload validate`)."""
-    p.add_argument(
-        "--model", metavar="TFLITE", help="model file (default: the bundled models/landing_unet.tflite)"
-    )
-    p.add_argument(
-        "--backend", choices=BACKENDS, help="inference backend (default: config model.backend, auto)"
-    )
-    p.add_argument(
-        "--threads", type=int, metavar="N", help="CPU threads for litert (default: config model.threads)"
-    )
-    p.add_argument("--config", metavar="TOML", help="configuration file (see `payload config --default`)")
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="override one configuration key (repeatable), e.g. --set perception.e1_kernel=11",
-    )
-
-
-def add_perception_options(p: argparse.ArgumentParser) -> None:
-    """Thresholds, E1/E2 switches and the central square."""
-    p.add_argument(
-        "--theta-safe", type=float, metavar="θs", help="safety threshold (default: model metadata)"
-    )
-    p.add_argument("--theta-danger", type=float, metavar="θd", help="danger threshold (default: 1 - θs)")
-    p.add_argument("--no-e1", action="store_true", help="disable the E1 box blur")
-    p.add_argument("--no-e2", action="store_true", help="disable the E2 temporal history")
-    p.add_argument(
-        "--square",
-        type=float,
-        metavar="SIDE",
-        help="central square side: fraction of the shorter side if <= 1, else source pixels",
-    )
-
-
-def config_from_args(args: argparse.Namespace) -> Config:
-    """Defaults < --config file < --set overrides < dedicated flags."""
-    overrides: list[tuple[str, Any]] = [parse_override(s) for s in getattr(args, "set", [])]
-    flag_keys = {
-        "model": "model.path",
-        "backend": "model.backend",
-        "threads": "model.threads",
-        "theta_safe": "perception.theta_safe",
-        "theta_danger": "perception.theta_danger",
-        "square": "perception.square",
-    }
-    for attr, key in flag_keys.items():
-        value = getattr(args, attr, None)
-        if value is not None:
-            overrides.append((key, value))
-    if getattr(args, "no_e1", False):
-        overrides.append(("perception.e1", False))
-    if getattr(args, "no_e2", False):
-        overrides.append(("perception.e2", False))
-    return load_config(getattr(args, "config", None), overrides)
-
-
-def model_path(cfg: Config) -> Path:
-    """The configured model, or the bundled default (with a clear error if it is missing)."""
-    if cfg.model.path:
-        return Path(cfg.model.path)
-    path = paths.default_model()
-    if not path.is_file():
-        raise ModelError(f"the bundled model {path} is missing; pass --model MODEL.tflite")
-    return path
-
-
-def open_model(cfg: Config) -> tuple[Backend, ModelMetadata, Path]:
-    """(backend, metadata, path) of the configured model."""
-    from payload.model.backends import not_a_model_file, open_backend
-
-    path = model_path(cfg)
-    if not path.is_file():
-        raise not_a_model_file(path)
-    try:
-        backend = open_backend(path, cfg.model.backend, cfg.model.threads, cfg.model.edgetpu_device)
-    except ModelError as exc:
-        if str(path.name) in str(exc):
-            raise
-        raise ModelError(f"model {path}: {exc}") from None
-    try:
-        meta = load_metadata(path)
-    except ModelError:
-        backend.close()
-        raise
-    return backend, meta, path
 
 
 def default_video() -> Path:
@@ -126,63 +42,12 @@ def default_video() -> Path:
     return path
 
 
-class Progress:
-    """A one-line progress bar with frames/s on stderr, only when stderr is a terminal."""
-
-    def __init__(self, total: int, label: str = "", enabled: bool | None = None) -> None:
-        self.total = total
-        self.label = label
-        self.enabled = sys.stderr.isatty() if enabled is None else enabled
-        self._t0 = time.perf_counter()
-        self._last = 0.0
-        self.done = 0
-
-    def update(self, done: int) -> None:
-        self.done = done
-        now = time.perf_counter()
-        if not self.enabled or now - self._last < 0.1:
-            return
-        self._last = now
-        fps = done / (now - self._t0) if now > self._t0 else 0.0
-        if self.total > 0:
-            frac = min(1.0, done / self.total)
-            bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
-            text = f"\r{self.label}[{bar}] {done}/{self.total} frames {fps:5.1f} frames/s"
-        else:
-            text = f"\r{self.label}{done} frames {fps:5.1f} frames/s"
-        sys.stderr.write(text)
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            self._last = 0.0
-            self.update(self.done)
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-
-
 class ReplayInterrupted(KeyboardInterrupt):
     """Ctrl-C during a replay, after --report and --out were saved for the frames processed so far."""
 
     def __init__(self, summary: dict[str, Any]) -> None:
         super().__init__()
         self.summary = summary
-
-
-def check_writable(path: Path, flag: str) -> None:
-    """Fail before a long run, not after it, when `path` cannot be written (nothing is left behind)."""
-    if path.is_dir():
-        raise InputError(f"{flag} {path}: is a folder; give a file name")
-    if not path.parent.is_dir():
-        raise InputError(f"{flag} {path}: folder {path.parent} does not exist")
-    existed = path.exists()
-    try:
-        with path.open("a"):
-            pass
-    except OSError as exc:
-        raise InputError(f"{flag} {path}: cannot write there ({exc.strerror or exc})") from None
-    if not existed:
-        path.unlink(missing_ok=True)
 
 
 def open_writer(path: Path, fps: float, width: int, height: int) -> cv2.VideoWriter:
@@ -378,13 +243,6 @@ def replay(
     if interrupted:
         raise ReplayInterrupted(summary)
     return summary
-
-
-def write_json(path: Path, data: Any) -> None:
-    try:
-        path.write_text(json.dumps(data, indent=1) + "\n")
-    except OSError as exc:
-        raise InputError(f"cannot write {path}: {exc.strerror or exc}") from None
 
 
 def print_summary(s: dict[str, Any]) -> None:

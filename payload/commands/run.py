@@ -8,7 +8,8 @@ import logging
 import os
 from pathlib import Path
 
-from payload.config import Config, load_config, parse_override
+from payload.commands.common import config_from_args, model_path
+from payload.config import Config
 from payload.errors import ConfigError, ModelError
 
 log = logging.getLogger("payload.service")
@@ -36,17 +37,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def build_config(args: argparse.Namespace) -> Config:
-    """Defaults < --config < --set < dedicated flags (as `payload replay`); ConfigError names the bad key."""
-    overrides: list[tuple[str, object]] = [parse_override(s) for s in args.set]
-    for flag, key in (("source", "camera.source"), ("mavlink", "mavlink.connection"),
-                      ("backend", "model.backend"), ("model", "model.path"),
-                      ("status_file", "service.status_file")):
-        value = getattr(args, flag, None)
-        if value is not None:
-            overrides.append((key, value))
-    if getattr(args, "loop", False):
-        overrides.append(("camera.loop", "true"))
-    cfg = load_config(args.config, overrides)
+    """The configuration from the arguments (`common.config_from_args`), checked for what `run` needs."""
+    cfg = config_from_args(args)
     if not cfg.camera.source:
         raise ConfigError("camera.source is empty: pass --source DEVICE_OR_VIDEO or set it in the config")
     if cfg.mavlink.connection:
@@ -54,16 +46,6 @@ def build_config(args: argparse.Namespace) -> Config:
 
         parse_connection(cfg.mavlink.connection)
     return cfg
-
-
-def model_path(cfg: Config) -> Path:
-    from payload.paths import default_model
-
-    path = Path(cfg.model.path) if cfg.model.path else default_model()
-    if not path.is_file():
-        what = "is a folder, not a .tflite file" if path.is_dir() else "not found"
-        raise ModelError(f"model {path} {what} (set model.path or --model)")
-    return path
 
 
 def check_model(path: Path) -> None:

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from payload.commands.replay import (
+from payload.commands.common import (
     Progress,
     add_model_options,
     add_perception_options,

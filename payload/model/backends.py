@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from payload.errors import BackendUnavailable, InputError, ModelError, PayloadError
+from payload.errors import BackendUnavailable, InputError, ModelError, PayloadError, not_a_model_file
 from payload.model import BACKEND_KINDS as KINDS
 from payload.model.backend import Backend, InferenceResult, TensorSpec
 from payload.model.graph import unique_names
@@ -289,12 +289,6 @@ def open_edgetpu(model_path: Path, *, threads: int = 2, device: str = "") -> Lit
     backend = LiteRTBackend(compiled, threads=threads, delegate=delegate, name="edgetpu")
     backend.detail = f"edgetpu ({device or 'first device'}, {compiled.name})"
     return backend
-
-
-def not_a_model_file(path: Path) -> ModelError:
-    """The error for a model path that is not a file: missing, or a folder."""
-    what = "is a folder, not a .tflite file" if path.is_dir() else "no such file"
-    return ModelError(f"model {path}: {what}")
 
 
 def open_backend(
