@@ -3,38 +3,42 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 import logging
 import os
 import sys
 
 from payload import __version__
 from payload.errors import PayloadError
+from payload.verbs import add_verbs
 
-# subcommand name -> module in payload.commands exposing `register(subparsers)`.
-COMMANDS = ("info", "infer", "replay", "validate", "run", "config", "bench")
+# subcommand -> one-line help; each is a module of payload.commands (`add_arguments`, `main`; see verbs.py).
+COMMANDS = {
+    "info": "describe a .tflite model (tensors, ops, MACs, Edge TPU compatibility)",
+    "infer": "run one input tensor through a backend and save the raw outputs",
+    "replay": "run the landing-site pipeline on a recorded video",
+    "validate": "accuracy of the site verdict on labelled videos (the paper's V1/V2)",
+    "run": "run the live service (camera in, MAVLink LANDING_TARGET out)",
+    "config": "print the default configuration or check a config file",
+    "bench": "run a benchmark (default: inference backends on the paper U-Net)",
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The `payload` parser; only the command `argv` runs is imported (all are listed in --help)."""
     parser = argparse.ArgumentParser(
         prog="payload", description="Onboard landing-site identification for multirotors."
     )
     parser.add_argument("--version", action="version", version=f"payload {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMANDS:
-        try:
-            module = importlib.import_module(f"payload.commands.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"payload.commands.{name}":
-                continue  # verb not built yet in this checkout
-            raise
-        module.register(sub)
+    add_verbs(sub, COMMANDS, "payload.commands", sys.argv[1:] if argv is None else argv)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    """Run `payload ARGV`; the exit status (2 with one line on stderr for any PayloadError)."""
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")

@@ -16,16 +16,16 @@ from payload.paths import PACKAGE_DIR
 CHECKOUT = PACKAGE_DIR.parent
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "bench",
-        help="run a benchmark (default: inference backends on the paper U-Net)",
-        description="Run benchmarks/<SUITE>.py from the source checkout; extra arguments go to it "
-        "(see `payload bench SUITE --help`).",
-    )
+DESCRIPTION = (
+    "Run benchmarks/<SUITE>.py from the source checkout; extra arguments go to it (see `payload bench"
+    " SUITE --help`)."
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The `payload bench` options."""
     p.add_argument("suite", nargs="?", default="inference", help="benchmark module (default inference)")
     p.add_argument("suite_args", nargs=argparse.REMAINDER, help="arguments for the benchmark")
-    p.set_defaults(func=main)
 
 
 def load_suite(name: str):

@@ -6,16 +6,16 @@ import argparse
 
 from payload.config import default_toml, load_config, parse_override
 
+DESCRIPTION = "Print the commented default TOML, or validate a config file."
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("config", help="print the default configuration or check a config file",
-                              description="Print the commented default TOML, or validate a config file.")
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The `payload config` options."""
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--default", action="store_true", help="print the commented default configuration")
     g.add_argument("--check", metavar="FILE", help="validate FILE (with any --set overrides) and report")
     p.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
                    help="override one key (repeatable); checked with --check")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

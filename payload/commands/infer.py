@@ -15,14 +15,14 @@ import numpy as np
 from payload.errors import InputError
 from payload.model.backends import KINDS, RESOLVERS
 
+DESCRIPTION = (
+    "Run one .npy input tensor (the model's input dtype and shape; batch dim optional) and save every"
+    " output tensor, raw, under its tensor name in an .npz."
+)
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "infer",
-        help="run one input tensor through a backend and save the raw outputs",
-        description="Run one .npy input tensor (the model's input dtype and shape; batch dim optional) "
-        "and save every output tensor, raw, under its tensor name in an .npz.",
-    )
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The `payload infer` options."""
     p.add_argument("model", type=Path, help="the .tflite file")
     p.add_argument("--input", "-i", type=Path, required=True, help="input tensor (.npy)")
     p.add_argument("--output", "-o", type=Path, required=True, help="where to save the outputs (.npz)")
@@ -33,7 +33,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--resolver", choices=RESOLVERS, default="default",
         help="LiteRT kernels: default (XNNPACK), ref (reference kernels), builtin (no XNNPACK)",
     )  # fmt: skip
-    p.set_defaults(func=main)
 
 
 def load_input(path: Path) -> np.ndarray:

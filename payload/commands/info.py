@@ -6,17 +6,16 @@ import argparse
 import json
 from pathlib import Path
 
+DESCRIPTION = (
+    "Describe a .tflite model: inputs/outputs with quantization, op counts and versions, parameter "
+    "bytes, MACs per frame and the expected Edge TPU mapping."
+)
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "info",
-        help="describe a .tflite model (tensors, ops, MACs, Edge TPU compatibility)",
-        description="Describe a .tflite model: inputs/outputs with quantization, op counts and versions, "
-        "parameter bytes, MACs per frame and the expected Edge TPU mapping.",
-    )
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The `payload info` options."""
     p.add_argument("model", type=Path, help="the .tflite file")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -78,13 +78,14 @@ def settings_summary(perception: Perception) -> dict[str, Any]:
     }
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "replay",
-        help="run the landing-site pipeline on a recorded video",
-        description="Run the landing-site pipeline on a video (default: the bundled sample and model) and "
-        "report the central site's safety prediction, the landing pixel and per-stage timings.",
-    )
+DESCRIPTION = (
+    "Run the landing-site pipeline on a video (default: the bundled sample and model) and report the "
+    "central site's safety prediction, the landing pixel and per-stage timings."
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The `payload replay` options."""
     p.add_argument("video", nargs="?", help="video file (default: the bundled sample)")
     add_model_options(p)
     add_perception_options(p)
@@ -96,7 +97,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="VIDEO", help="write the annotated video (.mp4 or .avi)")
     p.add_argument("--report", metavar="JSON", help="write the per-frame report and summary as JSON")
     p.add_argument("--max-frames", type=int, metavar="N", help="stop after the first N frames of the video")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -15,12 +15,14 @@ from payload.errors import ConfigError, ModelError
 log = logging.getLogger("payload.service")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "run", help="run the live service (camera in, MAVLink LANDING_TARGET out)",
-        description="Run the onboard service. Works without a config file: defaults for everything, "
-                    "the bundled model, backend auto.",
-    )
+DESCRIPTION = (
+    "Run the onboard service. Works without a config file: defaults for everything, the bundled "
+    "model, backend auto."
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The `payload run` options."""
     p.add_argument("--config", metavar="FILE", help="TOML configuration (see `payload config --default`)")
     p.add_argument("--source", metavar="SRC", help="camera.source: /dev/video0, 0, rtsp://..., a GStreamer "
                    "pipeline (with '!'), picamera2, or a video file")
@@ -33,7 +35,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="service.status_file: JSON status written periodically")
     p.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
                    help="override any config key (repeatable)")
-    p.set_defaults(func=main)
 
 
 def build_config(args: argparse.Namespace) -> Config:

@@ -43,15 +43,15 @@ from payload.perception.validation import (
 )
 from payload.perception.video import VideoReader
 
+DESCRIPTION = (
+    "Run the model once over every video of a manifest (CSV video,label[,square] or TOML [[video]] "
+    "tables; paths relative to the manifest) and report per-video safety predictions and the accuracy"
+    " for V1 (θs = θd = 0.5) and the θs sweep 0.1..0.9 (V2 = best), with and without E1/E2."
+)
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "validate",
-        help="accuracy of the site verdict on labelled videos (the paper's V1/V2)",
-        description="Run the model once over every video of a manifest (CSV video,label[,square] or TOML "
-        "[[video]] tables; paths relative to the manifest) and report per-video safety predictions and "
-        "the accuracy for V1 (θs = θd = 0.5) and the θs sweep 0.1..0.9 (V2 = best), with and without E1/E2.",
-    )
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The `payload validate` options."""
     p.add_argument("manifest", help="CSV or TOML manifest of labelled videos")
     add_model_options(p)
     add_perception_options(p)  # the configured setting; --square: default for videos without one
@@ -59,7 +59,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--json", metavar="FILE", help="write the full results as JSON")
     p.add_argument("--plot", metavar="PNG", help="plot accuracy against θs (needs matplotlib)")
     p.add_argument("--max-frames", type=int, metavar="N", help="use only the first N frames of each video")
-    p.set_defaults(func=main)
 
 
 def _check_plot_available() -> None:

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 import logging
 import os
 import sys
+
+from payload.verbs import add_verbs
 
 VERBS = {
     "build": "build presets; report params, MACs and the Edge TPU mapping",
@@ -16,27 +17,20 @@ VERBS = {
 }
 
 
-def parser() -> argparse.ArgumentParser:
+def parser(argv: list[str]) -> argparse.ArgumentParser:
+    """The parser; only the verb `argv` runs is imported (the `payload.verbs` convention)."""
     p = argparse.ArgumentParser(prog="python -m tools.model", description=__doc__)
     sub = p.add_subparsers(dest="verb", required=True)
-    for verb, help_text in VERBS.items():
-        module = importlib.import_module(f"tools.model.{verb}")
-        sp = sub.add_parser(
-            verb,
-            help=help_text,
-            description=module.__doc__,
-            formatter_class=argparse.RawDescriptionHelpFormatter,
-        )
-        module.add_arguments(sp)
-        sp.set_defaults(func=module.main)
+    add_verbs(sub, VERBS, "tools.model", argv, formatter_class=argparse.RawDescriptionHelpFormatter)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run `python -m tools.model ARGV`; the verb's exit status."""
     argv = sys.argv[1:] if argv is None else argv
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # keep TensorFlow's start-up chatter out of reports
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    args = parser().parse_args(argv)
+    args = parser(argv).parse_args(argv)
     args.argv = argv[1:]
     return int(args.func(args) or 0)
 
