@@ -78,6 +78,7 @@ def validate_graph(graph: Graph) -> None:
         op_def(op)
         _check_types(graph, op, f"op {op.index} {op.opcode}")
 
+
 def _check_types(graph: Graph, op: Operator, where: str) -> None:
     def describe(t: Tensor) -> str:
         return f"tensor {t.name!r} is {t.dtype.name}"

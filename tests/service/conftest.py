@@ -5,8 +5,9 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import pytest
-from fake_fc import SimAutopilot
-from svc_fakes import free_udp_port
+
+from tests.fakes.autopilot import SimAutopilot
+from tests.fakes.service import free_udp_port
 
 
 @pytest.fixture

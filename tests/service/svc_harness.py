@@ -9,10 +9,9 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
-from svc_fakes import META, FakeRecipe
-
 from payload.config import Config, load_config
 from payload.service.app import Service
+from tests.fakes.service import META, FakeRecipe
 
 BASE = {
     "camera.hfov_deg": "60",

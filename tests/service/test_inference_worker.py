@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from svc_fakes import SIZE, FakeRecipe
 
 from payload.service.inference import BackendSpec, InferenceSupervisor
+from tests.fakes.service import SIZE, FakeRecipe
 
 X = np.full((1, SIZE, SIZE, 1), 200, np.uint8)
 

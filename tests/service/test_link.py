@@ -8,10 +8,10 @@ import select
 import threading
 import time
 
-import fake_fc  # noqa: F401  (selects the MAVLink 2 dialect for the test-side parser)
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+import tests.fakes.autopilot  # noqa: F401  (selects the MAVLink 2 dialect for the test-side parser)
 from payload.mavlink import messages as mm
 from payload.mavlink.connection import parse_connection
 from payload.mavlink.link import MavLink

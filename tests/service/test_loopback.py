@@ -12,11 +12,13 @@ import time
 
 import numpy as np
 import pytest
-from svc_fakes import SAFE_BOX, FakeRecipe, SwitchableSource, write_video
 from svc_harness import make_config, running
 
 from payload import geometry as g
 from payload.mavlink.messages import TELEMETRY_MESSAGES
+from tests.fakes.service import FakeRecipe, SwitchableSource
+from tests.fakes.video import SAFE_BOX
+from tests.fakes.video import write_static_video as write_video
 
 TOL = math.radians(1.5)
 U = (SAFE_BOX[0] + SAFE_BOX[2]) / 2
@@ -192,8 +194,8 @@ def test_targets_older_than_the_limit_are_never_sent(fc):
 def test_stabilised_gimbal_on_a_tilted_vehicle_body_frd(tmp_path):
     """GIMBAL_DEVICE_ATTITUDE_STATUS (pitch -80, horizon-stabilised) plus a tilted, yawed vehicle: the body
     ray must be the earth ray of the gimbal rotated into the body at the vehicle's attitude."""
-    from fake_fc import SimAutopilot
-    from svc_fakes import free_udp_port
+    from tests.fakes.autopilot import SimAutopilot
+    from tests.fakes.service import free_udp_port
 
     att = (0.12, -0.08, 0.7)
     with SimAutopilot(free_udp_port(), gimbal_pitch_deg=-80.0, attitude=att) as fc:

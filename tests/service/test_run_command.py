@@ -10,11 +10,12 @@ import time
 import tomllib
 from pathlib import Path
 
-from svc_fakes import SwitchableSource, write_video
 from svc_harness import make_config, running
 
 from payload.model.metadata import load_metadata
 from payload.service.inference import BackendSpec
+from tests.fakes.service import SwitchableSource
+from tests.fakes.video import write_static_video as write_video
 
 ROOT = Path(__file__).resolve().parents[2]
 FIXTURE = ROOT / "tests" / "fixtures" / "models" / "unet_3stage.tflite"

@@ -12,7 +12,6 @@ from collections import deque
 
 import numpy as np
 import pytest
-from svc_fakes import SwitchableSource, write_video
 
 from payload import geometry as g
 from payload.config import CameraConfig, MavlinkConfig
@@ -21,6 +20,8 @@ from payload.service import health as hl
 from payload.service import sdnotify
 from payload.service.capture import CaptureThread, OpenCVSource, describe_source, open_source
 from payload.service.targeting import intrinsics_for, solve_target
+from tests.fakes.service import SwitchableSource
+from tests.fakes.video import write_static_video as write_video
 
 
 @pytest.mark.parametrize("text,kind", [

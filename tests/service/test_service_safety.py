@@ -10,7 +10,6 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from svc_fakes import META, SIZE, scene
 
 from payload.config import CameraConfig, MavlinkConfig, load_config
 from payload.mavlink.telemetry import Gimbal, Scalar, Telemetry
@@ -19,6 +18,8 @@ from payload.perception.pipeline import Perception
 from payload.service.app import Outgoing, Service
 from payload.service.capture import Frame
 from payload.service.targeting import Target, intrinsics_for, solve_target
+from tests.fakes.service import META, SIZE
+from tests.fakes.video import scene
 
 NOW = 10_000_000_000
 SPEC = TensorSpec("image", (1, SIZE, SIZE, 1), np.dtype(np.uint8), 1.0 / 255.0, 0)
