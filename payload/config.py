@@ -251,14 +251,23 @@ _CHOICES = {
 }
 
 
+def check_threshold(value: float, what: str, hint: str = "") -> float:
+    """`value` if it is a probability threshold in [0, 1] (NaN is not); else ConfigError naming `what`.
+
+    The one range check of θs / θd, whether they come from a config file, a flag or model metadata:
+    a bad threshold could call every pixel safe.
+    """
+    if not 0.0 <= value <= 1.0:
+        raise ConfigError(f"{what}: {value} is outside [0, 1]{hint}")
+    return float(value)
+
+
 def validate_perception(p: PerceptionConfig) -> None:
     """Range checks of the [perception] section (also used where a section is built in code)."""
     for name in ("theta_safe", "theta_danger"):
         v = getattr(p, name)
-        if not (v < 0 or 0.0 <= v <= 1.0):
-            raise ConfigError(
-                f"config key perception.{name}: {v} is outside [0, 1] (negative: model default)"
-            )
+        if not v < 0:  # negative: the model's default
+            check_threshold(v, f"config key perception.{name}", " (negative: model default)")
     if not 0.0 <= p.e1_threshold < 1.0:
         raise ConfigError(f"config key perception.e1_threshold: {p.e1_threshold} must be in [0, 1)")
     if p.e1_kernel < 1 or p.e1_kernel % 2 == 0:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from payload.errors import ConfigError
+from payload.config import check_threshold
 
 
 def resolve_thresholds(
@@ -19,10 +19,7 @@ def resolve_thresholds(
     """(θs, θd): a negative θs takes `default_safe` (from model metadata), a negative θd is 1 - θs."""
     ts = default_safe if theta_safe < 0 else theta_safe
     td = 1.0 - ts if theta_danger < 0 else theta_danger
-    for name, v in (("theta_safe", ts), ("theta_danger", td)):
-        if not 0.0 <= v <= 1.0:
-            raise ConfigError(f"{name} {v} is outside [0, 1]")
-    return float(ts), float(td)
+    return check_threshold(ts, "theta_safe"), check_threshold(td, "theta_danger")
 
 
 def safe_mask(p_safe: np.ndarray, p_danger: np.ndarray, theta_safe: float, theta_danger: float) -> np.ndarray:

@@ -30,12 +30,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from payload.config import FrameGateConfig, PerceptionConfig, validate_perception
-from payload.errors import InputError, ModelError
+from payload.config import FrameGateConfig, PerceptionConfig, check_threshold, validate_perception
+from payload.errors import InputError
 from payload.model.backend import InferenceResult, TensorSpec
 from payload.model.metadata import ModelMetadata
 from payload.perception import landing, masks, preprocess, probabilities, verdict
-from payload.perception.e1 import DEFAULT_THRESHOLD, box_blur_unsafe
+from payload.perception.e1 import box_blur_unsafe
 from payload.perception.e2 import TemporalHistory
 from payload.perception.frame_gate import FrameGate
 
@@ -67,25 +67,25 @@ class FrameDecision:
 
 @dataclass(frozen=True)
 class PostSettings:
-    """One post-processing setting: thresholds, E1, E2, central square."""
+    """One post-processing setting: thresholds, E1, E2, central square (defaults: `PerceptionConfig`'s)."""
 
     theta_safe: float
     theta_danger: float
-    e1: bool = True
-    e1_kernel: int = 15
-    e1_threshold: float = DEFAULT_THRESHOLD
-    e2: bool = True
-    e2_history: int = 5
-    square: float = 0.25  # fraction of the shorter mask side if <= 1, else source pixels
+    e1: bool = PerceptionConfig.e1
+    e1_kernel: int = PerceptionConfig.e1_kernel
+    e1_threshold: float = PerceptionConfig.e1_threshold
+    e2: bool = PerceptionConfig.e2
+    e2_history: int = PerceptionConfig.e2_history
+    square: float = PerceptionConfig.square  # fraction of the shorter mask side if <= 1, else source pixels
 
 
 def settings_from_config(cfg: PerceptionConfig, meta: ModelMetadata) -> PostSettings:
     """Resolve thresholds (negative: from the model metadata; θd defaults to 1 - θs) and check E1."""
     if cfg.theta_safe < 0 and cfg.theta_danger < 0:
-        ts, td = meta.theta_safe, meta.theta_danger
-        for name, v in (("theta_safe", ts), ("theta_danger", td)):
-            if not 0.0 <= v <= 1.0:  # also NaN: a bad threshold could call every pixel safe
-                raise ModelError(f"model metadata {name} {v} is outside [0, 1]; fix the model's .json")
+        ts, td = (
+            check_threshold(getattr(meta, name), f"model metadata {name}", "; fix the model's .json")
+            for name in ("theta_safe", "theta_danger")
+        )
     else:
         ts, td = masks.resolve_thresholds(cfg.theta_safe, cfg.theta_danger, meta.theta_safe)
     validate_perception(cfg)
