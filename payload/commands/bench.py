@@ -44,5 +44,6 @@ def load_suite(name: str):
 
 
 def main(args: argparse.Namespace) -> int:
+    """Run the chosen benchmark suite with the remaining arguments."""
     suite = load_suite(args.suite)
     return int(suite.main(list(args.suite_args)) or 0)

@@ -137,6 +137,7 @@ class Progress:
         self.done = 0
 
     def update(self, done: int) -> None:
+        """Show `done` frames (at most every 0.1 s)."""
         self.done = done
         now = time.perf_counter()
         if not self.enabled or now - self._last < 0.1:
@@ -153,6 +154,7 @@ class Progress:
         sys.stderr.flush()
 
     def close(self) -> None:
+        """Draw the final state and end the line."""
         if self.enabled:
             self._last = 0.0
             self.update(self.done)

@@ -19,6 +19,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    """Print the default configuration, or load and check a file."""
     if args.default:
         print(default_toml(), end="")
         return 0

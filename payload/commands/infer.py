@@ -49,6 +49,7 @@ def load_input(path: Path) -> np.ndarray:
 
 
 def main(args: argparse.Namespace) -> int:
+    """Run the input through the backend, save the outputs, print what ran."""
     from payload.model.backends import open_backend
 
     if args.threads < 1:

@@ -19,6 +19,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    """Print the model summary (text or JSON)."""
     from payload.errors import not_a_model_file
     from payload.model.reader import load_model
     from payload.model.summary import format_text, summarize

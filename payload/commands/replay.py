@@ -36,6 +36,7 @@ from payload.perception.video import VideoReader
 
 
 def default_video() -> Path:
+    """The bundled sample video; InputError if it is missing."""
     path = paths.sample_video()
     if not path.is_file():
         raise InputError(f"the bundled sample video {path} is missing; pass a VIDEO file")
@@ -64,6 +65,7 @@ def open_writer(path: Path, fps: float, width: int, height: int) -> cv2.VideoWri
 
 
 def settings_summary(perception: Perception) -> dict[str, Any]:
+    """The post-processing settings in force, as the report's `settings` object."""
     s = perception.settings
     return {
         "theta_safe": s.theta_safe,
@@ -100,6 +102,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    """Run `payload replay`: open the model, replay the video, print (and save) the summary."""
     cfg = config_from_args(args)
     video = Path(args.video) if args.video else default_video()
     if args.max_frames is not None and args.max_frames < 1:
@@ -246,6 +249,7 @@ def replay(
 
 
 def print_summary(s: dict[str, Any]) -> None:
+    """The human-readable summary of a replay on stdout."""
     src = s["source"]
     lat = s["latency_ms"]
     post = sum(lat[k]["p50"] for k in ("postprocess", "e1", "e2", "verdict", "landing") if k in lat)

@@ -74,6 +74,7 @@ def recipes_for(cfg: Config, path: Path) -> list:
 
 
 def main(args: argparse.Namespace) -> int:
+    """Run `payload run`: check the configuration and model, then serve until stopped."""
     if getattr(args, "verbose", 0) == 0:
         logging.getLogger("payload").setLevel(logging.INFO)
     cfg = build_config(args)

@@ -104,6 +104,7 @@ def validate_video(
 
 
 def main(args: argparse.Namespace) -> int:
+    """Run `payload validate`: every video of the manifest, then the accuracy tables."""
     cfg = config_from_args(args)
     entries = load_manifest(args.manifest)
     if args.plot:
@@ -170,6 +171,7 @@ def main(args: argparse.Namespace) -> int:
 
 def print_report(results: list[VideoResult], failures: list[dict[str, str]], table: dict, cfg: Any,
                  meta: Any) -> None:  # fmt: skip
+    """Per-video rows and the accuracy tables on stdout."""
     n_safe = sum(r.entry.safe for r in results)
     width = max(len(r.entry.video.name) for r in results)
     print(f"{'video':<{width}}  label   frames  prediction  verdict  correct")
@@ -192,6 +194,7 @@ def print_report(results: list[VideoResult], failures: list[dict[str, str]], tab
 
 
 def write_csv(path: Path, results: list[VideoResult]) -> None:
+    """One CSV row per video and post-processing setting."""
     try:
         with path.open("w", newline="") as f:
             w = csv.writer(f)
@@ -211,6 +214,7 @@ def write_csv(path: Path, results: list[VideoResult]) -> None:
 
 def to_json(results: list[VideoResult], failures: list[dict[str, str]], acc: dict, table: dict,
             model: str) -> dict[str, Any]:  # fmt: skip
+    """The whole validation (videos, failures, accuracy, tables) as one JSON-ready dict."""
     def finite(x: float) -> float | None:
         return None if math.isnan(x) else x
 
@@ -236,6 +240,7 @@ def to_json(results: list[VideoResult], failures: list[dict[str, str]], acc: dic
 
 
 def plot(path: Path, acc: dict[str, dict[float, float]]) -> None:
+    """Accuracy against θs per post-processing setting, as an image (needs matplotlib)."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -19,6 +19,7 @@ class TensorSpec:
     zero_point: int
 
     def dequantize(self, q: np.ndarray) -> np.ndarray:
+        """Real values of the quantized `q` (float32)."""
         return (self.scale * (q.astype(np.float32) - self.zero_point)).astype(np.float32)
 
 

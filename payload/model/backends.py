@@ -135,6 +135,7 @@ class NumpyBackend(Backend):
         self.detail = "numpy emulator" + (f" ({blas} BLAS thread{'s' if blas != 1 else ''})" if blas else "")
 
     def infer(self, frame: np.ndarray) -> InferenceResult:
+        """Run one frame through the numpy executor."""
         x = _check_frame(self.input, frame)
         t0 = time.perf_counter()
         raw = self.executor.run([x])
@@ -212,6 +213,7 @@ class LiteRTBackend(Backend):
         ]
 
     def infer(self, frame: np.ndarray) -> InferenceResult:
+        """Run one frame through the LiteRT interpreter."""
         if self._interp is None:
             raise BackendUnavailable(f"{self.name} backend is closed")
         x = _check_frame(self.input, frame)
@@ -226,10 +228,12 @@ class LiteRTBackend(Backend):
         return InferenceResult(outputs, probabilities(self.outputs[0], outputs[self.outputs[0].name]), ms)
 
     def close(self) -> None:
+        """Drop the interpreter (and with it the delegate and its device)."""
         self._interp = None
 
 
 def resolver_label(resolver: str) -> str:
+    """How reports name a LiteRT op resolver."""
     return {"default": "xnnpack", "ref": "BUILTIN_REF", "builtin": "builtin kernels"}[resolver]
 
 

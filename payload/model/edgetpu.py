@@ -83,13 +83,16 @@ class EdgeTPUReport:
 
     @property
     def fits_cache(self) -> bool:
+        """Whether the parameters fit the on-chip cache."""
         return self.parameter_bytes <= self.cache_bytes
 
     @property
     def fully_mapped(self) -> bool:
+        """Whether every op would run on the Edge TPU."""
         return self.cut_index is None and not self.model_issues
 
     def to_dict(self) -> dict[str, Any]:
+        """The report as a JSON-ready dict."""
         d = asdict(self)
         d["ops"] = [asdict(o) | {"warnings": list(o.warnings)} for o in self.ops]
         d["model_issues"] = list(self.model_issues)

@@ -26,6 +26,7 @@ class Quantization:
 
     @property
     def per_channel(self) -> bool:
+        """Whether there is more than one scale."""
         return self.scale.size > 1
 
     @property
@@ -48,10 +49,12 @@ class Tensor:
 
     @property
     def is_constant(self) -> bool:
+        """Whether the tensor has data in the file (weights, biases, shapes)."""
         return self.data is not None
 
     @property
     def nbytes(self) -> int:
+        """Bytes of the tensor's elements."""
         return int(np.prod(self.shape, dtype=np.int64)) * np.dtype(self.dtype).itemsize
 
 
@@ -85,9 +88,11 @@ class Graph:
     schema_version: int = 3
 
     def input_tensors(self) -> list[Tensor]:
+        """The graph's input tensors in order."""
         return [self.tensors[i] for i in self.inputs]
 
     def output_tensors(self) -> list[Tensor]:
+        """The graph's output tensors in order."""
         return [self.tensors[i] for i in self.outputs]
 
 

@@ -43,9 +43,11 @@ class ModelMetadata:
 
     @property
     def safe_index(self) -> int:
+        """The output channel that holds P(safe)."""
         return self.classes.index(self.safe_class)
 
     def to_json(self) -> str:
+        """The metadata as the JSON text of the model's sidecar file."""
         d = asdict(self)
         d["classes"] = list(self.classes)
         return json.dumps(d, indent=2, sort_keys=False)

@@ -33,6 +33,8 @@ class TensorInfo:
 
 @dataclass(frozen=True)
 class OpCount:
+    """One row of the op table: an (opcode, version), how many, and their MACs."""
+
     opcode: str
     version: int
     count: int
@@ -56,6 +58,7 @@ class ModelSummary:
     numpy_backend: str  # "runs" or why the numpy emulator refuses the model
 
     def to_dict(self) -> dict[str, Any]:
+        """The summary as a JSON-ready dict."""
         d = asdict(self)
         d["inputs"] = [_info_dict(t) for t in self.inputs]
         d["outputs"] = [_info_dict(t) for t in self.outputs]
@@ -73,6 +76,7 @@ def _info_dict(t: TensorInfo) -> dict[str, Any]:
 
 
 def tensor_info(t: Tensor) -> TensorInfo:
+    """Name, shape, dtype and quantization of a tensor."""
     scale: tuple[float, ...] = ()
     zp: tuple[int, ...] = ()
     if t.quant is not None:
@@ -147,6 +151,7 @@ def _numpy_verdict(graph: Graph) -> str:
 
 
 def human_bytes(n: int) -> str:
+    """`n` bytes as B, KiB or MiB."""
     for unit, size in (("MiB", 1 << 20), ("KiB", 1 << 10)):
         if n >= size:
             return f"{n / size:.2f} {unit}"
@@ -185,6 +190,7 @@ def format_text(s: ModelSummary, name: str = "") -> str:
 
 
 def format_edgetpu(r: EdgeTPUReport) -> list[str]:
+    """The Edge TPU report as text lines."""
     lines = ["edge tpu (from the compiler's published rules; the compiler log is the final word):"]
     for issue in r.model_issues:
         lines.append(f"  model: {issue}")

@@ -25,6 +25,7 @@ def unary(c: Ctx, x: Tensor, fn: Callable[[np.ndarray], np.ndarray]) -> Kernel:
 
 
 def prepare_prelu(c: Ctx) -> Kernel:
+    """PRELU; a per-channel table when alpha is a constant varying along channels only."""
     x, a, out = c.input(0), c.input(1), c.output()
     c.eight_bit(x)
     c.same_shape(x, out)
@@ -61,6 +62,7 @@ def prepare_prelu(c: Ctx) -> Kernel:
 
 
 def prepare_leaky_relu(c: Ctx) -> Kernel:
+    """LEAKY_RELU as a table."""
     x, out = c.input(0), c.output()
     c.eight_bit(x)
     c.same_shape(x, out)
@@ -78,6 +80,7 @@ _RELU_BOUNDS = {"RELU": (0.0, None), "RELU6": (0.0, 6.0), "RELU_N1_TO_1": (-1.0,
 
 
 def prepare_relu(c: Ctx) -> Kernel:
+    """RELU, RELU6, RELU_N1_TO_1 as a table."""
     x, out = c.input(0), c.output()
     dtype = c.eight_bit(x)
     c.same_shape(x, out)
@@ -94,6 +97,7 @@ def prepare_relu(c: Ctx) -> Kernel:
 
 
 def prepare_logistic(c: Ctx) -> Kernel:
+    """LOGISTIC (the reference kernel's own 256-entry table)."""
     x, out = c.input(0), c.output()
     dtype = c.eight_bit(x)
     c.same_shape(x, out)

@@ -62,6 +62,7 @@ def _bias(c: Ctx, pos: int, channels: int) -> np.ndarray:
 
 
 def geometry(c: Ctx, in_hw, k_hw, out: Tensor, *, dilation=True):
+    """Strides, dilations, output size and leading padding of a windowed op, checked."""
     padding = c.opt("padding", "SAME")
     if padding not in ("SAME", "VALID"):
         raise c.fail(f"padding {padding} is not supported")
@@ -95,6 +96,7 @@ def _conv_inputs(c: Ctx, rank_w: int = 4):
 
 
 def prepare_conv2d(c: Ctx) -> Kernel:
+    """CONV_2D."""
     x, w, wd, out = _conv_inputs(c)
     o, kh, kw, ci = wd.shape
     if ci != x.shape[3]:
@@ -135,6 +137,7 @@ def prepare_conv2d(c: Ctx) -> Kernel:
 
 
 def prepare_depthwise(c: Ctx) -> Kernel:
+    """DEPTHWISE_CONV_2D."""
     x, w, wd, out = _conv_inputs(c)
     _, kh, kw, oc = wd.shape
     ci = x.shape[3]
@@ -169,6 +172,7 @@ def prepare_depthwise(c: Ctx) -> Kernel:
 
 
 def prepare_transpose_conv(c: Ctx) -> Kernel:
+    """TRANSPOSE_CONV."""
     shape_arr = c.const(0, "output_shape")
     x, w, out = c.input(2), c.input(1), c.output()
     c.eight_bit(x)
@@ -219,6 +223,7 @@ def prepare_transpose_conv(c: Ctx) -> Kernel:
 
 
 def prepare_fully_connected(c: Ctx) -> Kernel:
+    """FULLY_CONNECTED (double-precision requantization, as LiteRT's reference)."""
     x, w, out = c.input(0), c.input(1), c.output()
     c.eight_bit(x)
     c.eight_bit(out)

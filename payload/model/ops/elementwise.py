@@ -12,6 +12,7 @@ from payload.model.ops.context import Ctx
 
 
 def prepare_concatenation(c: Ctx) -> Kernel:
+    """CONCATENATION (requantizing inputs with another scale, uint8)."""
     out = c.output()
     dtype = c.eight_bit(out)
     if c.opt("fused_activation_function", "NONE") != "NONE":
@@ -66,6 +67,7 @@ def _binary(c: Ctx):
 
 
 def prepare_add(c: Ctx) -> Kernel:
+    """ADD."""
     x1, x2, out = _binary(c)
     s1, zp1 = c.qparams(x1)
     s2, zp2 = c.qparams(x2)
@@ -84,6 +86,7 @@ def prepare_add(c: Ctx) -> Kernel:
 
 
 def prepare_mul(c: Ctx) -> Kernel:
+    """MUL."""
     x1, x2, out = _binary(c)
     s1, zp1 = c.qparams(x1)
     s2, zp2 = c.qparams(x2)
@@ -102,6 +105,7 @@ def prepare_mul(c: Ctx) -> Kernel:
 
 
 def prepare_quantize(c: Ctx) -> Kernel:
+    """QUANTIZE from float32, or 8-bit to 8-bit as a table (a sign-bit flip where exact)."""
     x, out = c.input(0), c.output()
     dtype = c.eight_bit(out)
     if tuple(x.shape) != tuple(out.shape):
@@ -127,6 +131,7 @@ def prepare_quantize(c: Ctx) -> Kernel:
 
 
 def prepare_dequantize(c: Ctx) -> Kernel:
+    """DEQUANTIZE to float32."""
     x, out = c.input(0), c.output()
     c.eight_bit(x)
     if out.dtype != np.float32:

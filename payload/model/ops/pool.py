@@ -11,6 +11,7 @@ from payload.model.ops.conv import geometry
 
 
 def prepare_pool(c: Ctx) -> Kernel:
+    """MAX_POOL_2D and AVERAGE_POOL_2D."""
     x, out = c.input(0), c.output()
     c.eight_bit(x)
     if x.dtype != out.dtype or c.qparams(x) != c.qparams(out):

@@ -26,6 +26,7 @@ def _resize_common(c: Ctx):
 
 
 def prepare_resize_bilinear(c: Ctx) -> Kernel:
+    """RESIZE_BILINEAR."""
     x, out, ac, hp = _resize_common(c)
     (h, w), (oh, ow) = x.shape[1:3], out.shape[1:3]
     if x.dtype == np.int8:
@@ -42,6 +43,7 @@ def prepare_resize_bilinear(c: Ctx) -> Kernel:
 
 
 def prepare_resize_nearest(c: Ctx) -> Kernel:
+    """RESIZE_NEAREST_NEIGHBOR."""
     x, out, ac, hp = _resize_common(c)
     (h, w), (oh, ow) = x.shape[1:3], out.shape[1:3]
     ys, xs = resize.nearest_coords(h, oh, ac, hp), resize.nearest_coords(w, ow, ac, hp)

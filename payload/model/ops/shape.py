@@ -10,6 +10,7 @@ from payload.model.ops.context import Ctx
 
 
 def prepare_reshape(c: Ctx) -> Kernel:
+    """RESHAPE."""
     x, out = c.input(0), c.output()
     if int(np.prod(x.shape)) != int(np.prod(out.shape)):
         raise c.fail(f"cannot reshape {list(x.shape)} to {list(out.shape)}")
@@ -22,6 +23,7 @@ def prepare_reshape(c: Ctx) -> Kernel:
 
 
 def prepare_pad(c: Ctx) -> Kernel:
+    """PAD (with the output zero point)."""
     x, out = c.input(0), c.output()
     c.eight_bit(x)
     if x.dtype != out.dtype or c.qparams(x) != c.qparams(out):

@@ -12,6 +12,7 @@ from payload.model.ops.context import Ctx
 
 
 def prepare_softmax(c: Ctx) -> Kernel:
+    """SOFTMAX; with 2 classes a table over x0 - x1."""
     x, out = c.input(0), c.output()
     c.eight_bit(x)
     c.same_shape(x, out)
