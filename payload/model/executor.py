@@ -20,6 +20,7 @@ import numpy as np
 from payload.errors import InputError, ModelError, PayloadError
 from payload.model.checks import check_dataflow
 from payload.model.graph import Graph, Kernel, Operator, op_label, unique_names
+from payload.model.lut import TableKernel
 
 
 @dataclass(frozen=True)
@@ -101,8 +102,6 @@ class Executor:
             from payload.model import ops  # the kernels; imported here so importing executor stays cheap
 
             prepare = functools.partial(ops.prepare, tables=lookup_tables)
-        from payload.model.lut import TableKernel
-
         self._kernels = [_prepare(op, graph, prepare) for op in graph.operators]
         self.lut_ops = [k for k, kernel in enumerate(self._kernels) if isinstance(kernel, TableKernel)]
         keep = [t.index for t in graph.tensors] if preserve_all else ()
