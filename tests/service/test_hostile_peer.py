@@ -13,11 +13,12 @@ import threading
 import time
 
 import numpy as np
-from fake_fc import mav
-from svc_fakes import SwitchableSource, scene
 from svc_harness import make_config, running
 
 from payload.config import LimitsConfig
+from tests.fakes.autopilot import mav
+from tests.fakes.service import SwitchableSource
+from tests.fakes.video import scene
 
 LIM = LimitsConfig()
 

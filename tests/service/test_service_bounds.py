@@ -15,13 +15,13 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from svc_fakes import META
 
 from payload.config import CameraConfig, LimitsConfig, MavlinkConfig, load_config
 from payload.mavlink.telemetry import Scalar, Telemetry
 from payload.service.app import Service
 from payload.service.capture import Frame
 from payload.service.targeting import intrinsics_for, solve_target
+from tests.fakes.service import META
 
 NOW = 10_000_000_000
 MS = 1_000_000
