@@ -8,18 +8,21 @@ import logging
 import os
 from pathlib import Path
 
-from payload.config import Config, load_config, parse_override
+from payload.commands.common import config_from_args, model_path
+from payload.config import Config
 from payload.errors import ConfigError, ModelError
 
 log = logging.getLogger("payload.service")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "run", help="run the live service (camera in, MAVLink LANDING_TARGET out)",
-        description="Run the onboard service. Works without a config file: defaults for everything, "
-                    "the bundled model, backend auto.",
-    )
+DESCRIPTION = (
+    "Run the onboard service. Works without a config file: defaults for everything, the bundled "
+    "model, backend auto."
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The `payload run` options."""
     p.add_argument("--config", metavar="FILE", help="TOML configuration (see `payload config --default`)")
     p.add_argument("--source", metavar="SRC", help="camera.source: /dev/video0, 0, rtsp://..., a GStreamer "
                    "pipeline (with '!'), picamera2, or a video file")
@@ -32,21 +35,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="service.status_file: JSON status written periodically")
     p.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
                    help="override any config key (repeatable)")
-    p.set_defaults(func=main)
 
 
 def build_config(args: argparse.Namespace) -> Config:
-    """Defaults < --config < --set < dedicated flags (as `payload replay`); ConfigError names the bad key."""
-    overrides: list[tuple[str, object]] = [parse_override(s) for s in args.set]
-    for flag, key in (("source", "camera.source"), ("mavlink", "mavlink.connection"),
-                      ("backend", "model.backend"), ("model", "model.path"),
-                      ("status_file", "service.status_file")):
-        value = getattr(args, flag, None)
-        if value is not None:
-            overrides.append((key, value))
-    if getattr(args, "loop", False):
-        overrides.append(("camera.loop", "true"))
-    cfg = load_config(args.config, overrides)
+    """The configuration from the arguments (`common.config_from_args`), checked for what `run` needs."""
+    cfg = config_from_args(args)
     if not cfg.camera.source:
         raise ConfigError("camera.source is empty: pass --source DEVICE_OR_VIDEO or set it in the config")
     if cfg.mavlink.connection:
@@ -54,16 +47,6 @@ def build_config(args: argparse.Namespace) -> Config:
 
         parse_connection(cfg.mavlink.connection)
     return cfg
-
-
-def model_path(cfg: Config) -> Path:
-    from payload.paths import default_model
-
-    path = Path(cfg.model.path) if cfg.model.path else default_model()
-    if not path.is_file():
-        what = "is a folder, not a .tflite file" if path.is_dir() else "not found"
-        raise ModelError(f"model {path} {what} (set model.path or --model)")
-    return path
 
 
 def check_model(path: Path) -> None:
@@ -91,6 +74,7 @@ def recipes_for(cfg: Config, path: Path) -> list:
 
 
 def main(args: argparse.Namespace) -> int:
+    """Run `payload run`: check the configuration and model, then serve until stopped."""
     if getattr(args, "verbose", 0) == 0:
         logging.getLogger("payload").setLevel(logging.INFO)
     cfg = build_config(args)

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from payload.commands.replay import (
+from payload.commands.common import (
     Progress,
     add_model_options,
     add_perception_options,
@@ -43,15 +43,15 @@ from payload.perception.validation import (
 )
 from payload.perception.video import VideoReader
 
+DESCRIPTION = (
+    "Run the model once over every video of a manifest (CSV video,label[,square] or TOML [[video]] "
+    "tables; paths relative to the manifest) and report per-video safety predictions and the accuracy"
+    " for V1 (θs = θd = 0.5) and the θs sweep 0.1..0.9 (V2 = best), with and without E1/E2."
+)
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "validate",
-        help="accuracy of the site verdict on labelled videos (the paper's V1/V2)",
-        description="Run the model once over every video of a manifest (CSV video,label[,square] or TOML "
-        "[[video]] tables; paths relative to the manifest) and report per-video safety predictions and "
-        "the accuracy for V1 (θs = θd = 0.5) and the θs sweep 0.1..0.9 (V2 = best), with and without E1/E2.",
-    )
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The `payload validate` options."""
     p.add_argument("manifest", help="CSV or TOML manifest of labelled videos")
     add_model_options(p)
     add_perception_options(p)  # the configured setting; --square: default for videos without one
@@ -59,7 +59,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--json", metavar="FILE", help="write the full results as JSON")
     p.add_argument("--plot", metavar="PNG", help="plot accuracy against θs (needs matplotlib)")
     p.add_argument("--max-frames", type=int, metavar="N", help="use only the first N frames of each video")
-    p.set_defaults(func=main)
 
 
 def _check_plot_available() -> None:
@@ -105,6 +104,7 @@ def validate_video(
 
 
 def main(args: argparse.Namespace) -> int:
+    """Run `payload validate`: every video of the manifest, then the accuracy tables."""
     cfg = config_from_args(args)
     entries = load_manifest(args.manifest)
     if args.plot:
@@ -171,6 +171,7 @@ def main(args: argparse.Namespace) -> int:
 
 def print_report(results: list[VideoResult], failures: list[dict[str, str]], table: dict, cfg: Any,
                  meta: Any) -> None:  # fmt: skip
+    """Per-video rows and the accuracy tables on stdout."""
     n_safe = sum(r.entry.safe for r in results)
     width = max(len(r.entry.video.name) for r in results)
     print(f"{'video':<{width}}  label   frames  prediction  verdict  correct")
@@ -193,6 +194,7 @@ def print_report(results: list[VideoResult], failures: list[dict[str, str]], tab
 
 
 def write_csv(path: Path, results: list[VideoResult]) -> None:
+    """One CSV row per video and post-processing setting."""
     try:
         with path.open("w", newline="") as f:
             w = csv.writer(f)
@@ -212,6 +214,7 @@ def write_csv(path: Path, results: list[VideoResult]) -> None:
 
 def to_json(results: list[VideoResult], failures: list[dict[str, str]], acc: dict, table: dict,
             model: str) -> dict[str, Any]:  # fmt: skip
+    """The whole validation (videos, failures, accuracy, tables) as one JSON-ready dict."""
     def finite(x: float) -> float | None:
         return None if math.isnan(x) else x
 
@@ -237,6 +240,7 @@ def to_json(results: list[VideoResult], failures: list[dict[str, str]], acc: dic
 
 
 def plot(path: Path, acc: dict[str, dict[float, float]]) -> None:
+    """Accuracy against θs per post-processing setting, as an image (needs matplotlib)."""
     import matplotlib
 
     matplotlib.use("Agg")

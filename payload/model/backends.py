@@ -21,12 +21,13 @@ from typing import Any
 
 import numpy as np
 
-from payload.errors import BackendUnavailable, InputError, ModelError, PayloadError
+from payload.errors import BackendUnavailable, InputError, ModelError, PayloadError, not_a_model_file
+from payload.model import BACKEND_KINDS as KINDS
 from payload.model.backend import Backend, InferenceResult, TensorSpec
+from payload.model.graph import unique_names
 
 log = logging.getLogger(__name__)
 
-KINDS = ("auto", "edgetpu", "litert", "numpy")
 RESOLVERS = ("default", "ref", "builtin")  # default = optimized builtins + XNNPACK
 EDGETPU_LIBRARY = "libedgetpu.so.1"
 NUMPY_BLAS_THREADS = 1  # `threads` is for LiteRT; see NumpyBackend for why numpy's BLAS gets one
@@ -134,6 +135,7 @@ class NumpyBackend(Backend):
         self.detail = "numpy emulator" + (f" ({blas} BLAS thread{'s' if blas != 1 else ''})" if blas else "")
 
     def infer(self, frame: np.ndarray) -> InferenceResult:
+        """Run one frame through the numpy executor."""
         x = _check_frame(self.input, frame)
         t0 = time.perf_counter()
         raw = self.executor.run([x])
@@ -145,14 +147,6 @@ class NumpyBackend(Backend):
 def _spec_of(tensor: Any) -> TensorSpec:
     scale, zp = tensor.quant.scalar if tensor.quant is not None else (0.0, 0)
     return TensorSpec(tensor.name, tuple(int(d) for d in tensor.shape), np.dtype(tensor.dtype), scale, zp)
-
-
-def _unique(details: list[dict[str, Any]]) -> list[str]:
-    """Output names; a repeated name gets `:tensor_index`, as the executor names it."""
-    out: list[str] = []
-    for d in details:
-        out.append(f"{d['name']}:{d['index']}" if d["name"] in out else d["name"])
-    return out
 
 
 def import_litert() -> Any:
@@ -213,12 +207,13 @@ class LiteRTBackend(Backend):
         self.input = _spec_from_details(ins[0])
         outs = self._interp.get_output_details()
         self._out_index = [d["index"] for d in outs]
-        names = _unique(outs)
+        names = unique_names((d["name"], d["index"]) for d in outs)
         self.outputs = [
             _spec_from_details(d, name) for d, name in zip(outs, names, strict=True)
         ]
 
     def infer(self, frame: np.ndarray) -> InferenceResult:
+        """Run one frame through the LiteRT interpreter."""
         if self._interp is None:
             raise BackendUnavailable(f"{self.name} backend is closed")
         x = _check_frame(self.input, frame)
@@ -233,10 +228,12 @@ class LiteRTBackend(Backend):
         return InferenceResult(outputs, probabilities(self.outputs[0], outputs[self.outputs[0].name]), ms)
 
     def close(self) -> None:
+        """Drop the interpreter (and with it the delegate and its device)."""
         self._interp = None
 
 
 def resolver_label(resolver: str) -> str:
+    """How reports name a LiteRT op resolver."""
     return {"default": "xnnpack", "ref": "BUILTIN_REF", "builtin": "builtin kernels"}[resolver]
 
 
@@ -296,12 +293,6 @@ def open_edgetpu(model_path: Path, *, threads: int = 2, device: str = "") -> Lit
     backend = LiteRTBackend(compiled, threads=threads, delegate=delegate, name="edgetpu")
     backend.detail = f"edgetpu ({device or 'first device'}, {compiled.name})"
     return backend
-
-
-def not_a_model_file(path: Path) -> ModelError:
-    """The error for a model path that is not a file: missing, or a folder."""
-    what = "is a folder, not a .tflite file" if path.is_dir() else "no such file"
-    return ModelError(f"model {path}: {what}")
 
 
 def open_backend(

@@ -14,10 +14,10 @@ from typing import Any
 import numpy as np
 
 from payload.model.graph import Graph, Operator, Tensor
+from payload.model.kernels.quant import QRANGE
 
 ON_CHIP_CACHE_BYTES = 8 * 1024 * 1024  # ~8 MiB of SRAM for cached parameters
 SOFTMAX_MAX_ELEMENTS = 16000
-EIGHT_BIT = (np.dtype(np.int8), np.dtype(np.uint8))
 
 # The op table. Ops not listed (LEAKY_RELU, DEQUANTIZE, float ops, ...) stay on the CPU.
 SUPPORTED_OPS = frozenset(
@@ -83,13 +83,16 @@ class EdgeTPUReport:
 
     @property
     def fits_cache(self) -> bool:
+        """Whether the parameters fit the on-chip cache."""
         return self.parameter_bytes <= self.cache_bytes
 
     @property
     def fully_mapped(self) -> bool:
+        """Whether every op would run on the Edge TPU."""
         return self.cut_index is None and not self.model_issues
 
     def to_dict(self) -> dict[str, Any]:
+        """The report as a JSON-ready dict."""
         d = asdict(self)
         d["ops"] = [asdict(o) | {"warnings": list(o.warnings)} for o in self.ops]
         d["model_issues"] = list(self.model_issues)
@@ -122,7 +125,7 @@ def _tensor_problem(t: Tensor) -> str:
 
 
 def _activation_problem(t: Tensor) -> str:
-    if np.dtype(t.dtype) not in EIGHT_BIT:
+    if np.dtype(t.dtype) not in QRANGE:
         return f"tensor '{t.name}' is {np.dtype(t.dtype).name}; the Edge TPU runs 8-bit tensors only"
     if t.quant is None:
         return f"tensor '{t.name}' is not quantized"

@@ -6,10 +6,14 @@ This module is the contract between `payload.model.reader` (flatbuffer -> Graph)
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+# A prepared op: its input arrays (constants included, None for an absent optional input) -> its outputs.
+Kernel = Callable[[list[np.ndarray | None]], list[np.ndarray]]
 
 
 @dataclass(frozen=True)
@@ -22,6 +26,7 @@ class Quantization:
 
     @property
     def per_channel(self) -> bool:
+        """Whether there is more than one scale."""
         return self.scale.size > 1
 
     @property
@@ -44,10 +49,12 @@ class Tensor:
 
     @property
     def is_constant(self) -> bool:
+        """Whether the tensor has data in the file (weights, biases, shapes)."""
         return self.data is not None
 
     @property
     def nbytes(self) -> int:
+        """Bytes of the tensor's elements."""
         return int(np.prod(self.shape, dtype=np.int64)) * np.dtype(self.dtype).itemsize
 
 
@@ -81,7 +88,23 @@ class Graph:
     schema_version: int = 3
 
     def input_tensors(self) -> list[Tensor]:
+        """The graph's input tensors in order."""
         return [self.tensors[i] for i in self.inputs]
 
     def output_tensors(self) -> list[Tensor]:
+        """The graph's output tensors in order."""
         return [self.tensors[i] for i in self.outputs]
+
+
+def op_label(op: Operator) -> str:
+    """`op 3 CONV_2D v3`: how errors and profiles name an operator."""
+    return f"op {op.index} {op.opcode} v{op.version}"
+
+
+def unique_names(named: Iterable[tuple[str, int]]) -> list[str]:
+    """Names of (name, index) pairs in order; a repeated name gets `:index` (how outputs are keyed)."""
+    names: list[str] = []
+    for name, i in named:
+        name = name or f"tensor_{i}"
+        names.append(f"{name}:{i}" if name in names else name)
+    return names

@@ -13,8 +13,9 @@ from typing import Any
 import numpy as np
 
 from payload.errors import ModelError
+from payload.model.checks import check_dataflow, validate_graph
 from payload.model.edgetpu import EdgeTPUReport, edgetpu_report
-from payload.model.executor import plan_buffers, validate_graph
+from payload.model.executor import plan_buffers
 from payload.model.graph import Graph, Operator, Tensor
 
 
@@ -32,6 +33,8 @@ class TensorInfo:
 
 @dataclass(frozen=True)
 class OpCount:
+    """One row of the op table: an (opcode, version), how many, and their MACs."""
+
     opcode: str
     version: int
     count: int
@@ -55,6 +58,7 @@ class ModelSummary:
     numpy_backend: str  # "runs" or why the numpy emulator refuses the model
 
     def to_dict(self) -> dict[str, Any]:
+        """The summary as a JSON-ready dict."""
         d = asdict(self)
         d["inputs"] = [_info_dict(t) for t in self.inputs]
         d["outputs"] = [_info_dict(t) for t in self.outputs]
@@ -72,6 +76,7 @@ def _info_dict(t: TensorInfo) -> dict[str, Any]:
 
 
 def tensor_info(t: Tensor) -> TensorInfo:
+    """Name, shape, dtype and quantization of a tensor."""
     scale: tuple[float, ...] = ()
     zp: tuple[int, ...] = ()
     if t.quant is not None:
@@ -113,7 +118,7 @@ def _op_macs(op: Operator, graph: Graph) -> int:
 
 def summarize(graph: Graph) -> ModelSummary:
     """The summary of a loaded graph (validates the dataflow first)."""
-    validate_graph(graph)
+    check_dataflow(graph)
     counts: Counter[tuple[str, int]] = Counter()
     macs: Counter[tuple[str, int]] = Counter()
     for op in graph.operators:
@@ -138,16 +143,15 @@ def summarize(graph: Graph) -> ModelSummary:
 
 
 def _numpy_verdict(graph: Graph) -> str:
-    from payload.model.reader import validate_graph as emulator_check
-
     try:
-        emulator_check(graph)
+        validate_graph(graph)
     except ModelError as exc:
         return f"cannot run: {exc}"
     return "runs"
 
 
 def human_bytes(n: int) -> str:
+    """`n` bytes as B, KiB or MiB."""
     for unit, size in (("MiB", 1 << 20), ("KiB", 1 << 10)):
         if n >= size:
             return f"{n / size:.2f} {unit}"
@@ -186,6 +190,7 @@ def format_text(s: ModelSummary, name: str = "") -> str:
 
 
 def format_edgetpu(r: EdgeTPUReport) -> list[str]:
+    """The Edge TPU report as text lines."""
     lines = ["edge tpu (from the compiler's published rules; the compiler log is the final word):"]
     for issue in r.model_issues:
         lines.append(f"  model: {issue}")
