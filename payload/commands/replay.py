@@ -94,7 +94,10 @@ def model_path(cfg: Config) -> Path:
         return Path(cfg.model.path)
     path = paths.default_model()
     if not path.is_file():
-        raise ModelError(f"the bundled model {path} is missing; pass --model MODEL.tflite")
+        raise ModelError(
+            f"the bundled model {path} is missing; pass --model MODEL.tflite "
+            f"or set {paths.MODELS_ENV} to a folder holding {paths.DEFAULT_MODEL_NAME}"
+        )
     return path
 
 
