@@ -1,8 +1,6 @@
-"""Shared fixtures: the real surveys beside the repository and a small labelled procedural scene."""
+"""Dataset fixtures: a small labelled procedural scene (made by the tests, no files needed)."""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,8 +10,6 @@ from tools.dataset.labels import LabelOptions
 from tools.dataset.scene import LabelledScene, procedural_scene
 from tools.dataset.terrain import TerrainOptions
 
-SHARED = Path(__file__).resolve().parents[2] / "../shared"
-DATA = SHARED / "data"
 SMALL_TERRAIN = TerrainOptions(size_m=48.0, spacing_m=0.25)
 
 

@@ -1,4 +1,8 @@
-"""The two real surveys in ../shared/data load, label and render end to end; mesh formats load."""
+"""The two real surveys in ../shared/data load, label and render end to end; mesh formats load.
+
+The surveys are reference data beside this workplace's checkout, not in the repository: their
+tests skip where ../shared/data is absent; the mesh-format and tiling tests run everywhere.
+"""
 
 from __future__ import annotations
 
@@ -16,11 +20,11 @@ from tools.dataset.render import Lighting, Renderer
 from tools.dataset.scene import LabelledScene, SurveyOptions, SurveySlices, auto_mesh_cell, point_per_cell
 from tools.dataset.survey import US_SURVEY_FOOT, load_survey
 
-SHARED = Path(__file__).resolve().parents[2] / "../shared"
-DATA = SHARED / "data"
-
-LONE_STAR = DATA / "lone-star.laz"
-CROP = DATA / "4_6_crop.las"
+SHARED = Path(__file__).resolve().parents[2].parent / "shared"
+LONE_STAR = SHARED / "data" / "lone-star.laz"
+CROP = SHARED / "data" / "4_6_crop.las"
+needs_lone_star = pytest.mark.shared("data/lone-star.laz")
+needs_crop = pytest.mark.shared("data/4_6_crop.las")
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +44,7 @@ def height_above_ground(all_xyz: np.ndarray, xyz: np.ndarray, cell: float = 2.0)
     return xyz[:, 2] - g[q[:, 1], q[:, 0]]
 
 
+@needs_lone_star
 def test_lone_star_loads_in_metres() -> None:
     cloud = load_survey(LONE_STAR)
     assert len(cloud.xyz) == 518862
@@ -48,6 +53,7 @@ def test_lone_star_loads_in_metres() -> None:
     assert 30 < extent[0] < 35 and 38 < extent[1] < 44 and 14 < extent[2] < 17
 
 
+@needs_lone_star
 def test_lone_star_tree_row_unsafe_open_ground_safe(lone_star) -> None:
     """Measured (seed 0): tree points 100% unsafe; open ground about 55-60% safe (it is rough
     grass: the 0.002 variation threshold sits near its median)."""
@@ -68,6 +74,7 @@ def test_lone_star_tree_row_unsafe_open_ground_safe(lone_star) -> None:
     assert (scene.mesh.safety[mesh_hag > 2.0] <= 0.5).mean() > 0.95
 
 
+@needs_lone_star
 def test_lone_star_renders_image_and_mask(lone_star) -> None:
     _, scene = lone_star
     renderer = Renderer(scene.mesh)
@@ -85,6 +92,7 @@ def test_lone_star_renders_image_and_mask(lone_star) -> None:
     assert set(np.unique(mask)) <= {0, 255}
 
 
+@needs_crop
 def test_sparse_crop_survey_end_to_end() -> None:
     """4_6_crop.las is in US survey feet (GeoKey 3076 = 9003), forest over hilly ground."""
     cloud = load_survey(CROP)
