@@ -109,7 +109,9 @@ def open_model(cfg: Config) -> tuple[Backend, ModelMetadata, Path]:
     if not path.is_file():
         raise not_a_model_file(path)
     try:
-        backend = open_backend(path, cfg.model.backend, cfg.model.threads, cfg.model.edgetpu_device)
+        backend = open_backend(  # probe: a native runtime that crashes is an error line, not a core dump
+            path, cfg.model.backend, cfg.model.threads, cfg.model.edgetpu_device, probe=True
+        )
     except ModelError as exc:
         if str(path.name) in str(exc):
             raise

@@ -4,7 +4,9 @@
 - `litert`: LiteRT on the CPU (XNNPACK by default; `resolver="ref"` for the reference kernels).
 - `numpy`: payload's own reader + executor (bit-exact with LiteRT's reference kernels).
 - `auto`: the first of edgetpu, litert, numpy that opens; the reasons the others did not are logged
-  and kept in `Backend.notes`.
+  and kept in `Backend.notes`. edgetpu and litert are native code: auto first opens each in a
+  child process and runs one frame there (`payload.model.probe`), so a runtime that segfaults or
+  aborts is reported and skipped like one that raises. `probe=True` does the same for one kind.
 
 ai-edge-litert is optional: it is imported only when a LiteRT backend is opened.
 """
@@ -14,6 +16,7 @@ from __future__ import annotations
 import ctypes
 import dataclasses
 import importlib
+import importlib.util
 import logging
 import time
 from pathlib import Path
@@ -271,16 +274,22 @@ def is_compiled_for_edgetpu(model_path: Path) -> bool:
         return False
 
 
-def load_edgetpu_delegate(device: str = "") -> Any:
-    """The libedgetpu external delegate for `device` ("" = first found, "usb:0", "pci:0", ...)."""
-    lite = import_litert()
-    options = {"device": device} if device else {}
-    try:  # probe first: a failed load_delegate also prints a stray "Exception ignored" to stderr
+def check_libedgetpu() -> None:
+    """BackendUnavailable when libedgetpu cannot be loaded (checked before load_delegate, which
+    would also print a stray "Exception ignored" to stderr)."""
+    try:
         ctypes.CDLL(EDGETPU_LIBRARY)
     except OSError:
         raise BackendUnavailable(
             f"{EDGETPU_LIBRARY} is not installed (install libedgetpu1-std from the Coral apt repository)"
         ) from None
+
+
+def load_edgetpu_delegate(device: str = "") -> Any:
+    """The libedgetpu external delegate for `device` ("" = first found, "usb:0", "pci:0", ...)."""
+    lite = import_litert()
+    options = {"device": device} if device else {}
+    check_libedgetpu()
     try:
         return lite.load_delegate(EDGETPU_LIBRARY, options)
     except (ValueError, RuntimeError) as exc:  # library loaded, delegate not created: no device
@@ -311,10 +320,13 @@ def open_backend(
     device: str = "",
     *,
     resolver: str = "default",
+    probe: bool = False,
 ) -> Backend:
     """Open `model_path` on backend `kind` (see module doc). Raises BackendUnavailable or ModelError.
 
     threads: LiteRT's CPU threads (the numpy backend always runs BLAS on one thread).
+    probe: try edgetpu/litert in a child process first (auto always does), so that a crash in
+    the native runtime is an error here, not the end of this process.
     """
     path = Path(model_path)
     if kind not in KINDS:
@@ -323,17 +335,50 @@ def open_backend(
         raise not_a_model_file(path)
     if kind == "numpy":
         return NumpyBackend(path, threads=NUMPY_BLAS_THREADS)
+    if kind == "auto":
+        return _open_auto(path, threads=threads, device=device, resolver=resolver)
+    if probe:
+        probe_native(path, kind, threads=threads, device=device, resolver=resolver)
     if kind == "litert":
         return LiteRTBackend(path, threads=threads, resolver=resolver)
+    return open_edgetpu(path, threads=threads, device=device)
+
+
+def litert_installed() -> bool:
+    """Whether ai-edge-litert can be imported, found without importing (running) any of it."""
+    try:
+        return importlib.util.find_spec("ai_edge_litert") is not None
+    except ImportError:  # an import hook refuses it
+        return False
+    except ValueError:  # in sys.modules without a spec: something stands in for it
+        return True
+
+
+def probe_native(path: Path, kind: str, *, threads: int, device: str, resolver: str) -> None:
+    """The cheap checks here (no native code runs), then one frame in a child (`payload.model.probe`)."""
+    from payload.model import probe
+
+    if resolver not in RESOLVERS:
+        raise BackendUnavailable(f"unknown LiteRT resolver {resolver!r}; choose one of {RESOLVERS}")
+    if not litert_installed():
+        raise BackendUnavailable(LITERT_MISSING)
     if kind == "edgetpu":
-        return open_edgetpu(path, threads=threads, device=device)
-    return _open_auto(path, threads=threads, device=device, resolver=resolver)
+        compiled_model_for(path)
+        check_libedgetpu()
+    probe.probe(path, kind, threads=threads, device=device, resolver=resolver)
 
 
 def _open_auto(path: Path, *, threads: int, device: str, resolver: str) -> Backend:
+    def probed(kind: str, opener: Any) -> Any:
+        def attempt() -> Backend:
+            probe_native(path, kind, threads=threads, device=device, resolver=resolver)
+            return opener()
+
+        return attempt
+
     attempts = (
-        ("edgetpu", lambda: open_edgetpu(path, threads=threads, device=device)),
-        ("litert", lambda: LiteRTBackend(path, threads=threads, resolver=resolver)),
+        ("edgetpu", probed("edgetpu", lambda: open_edgetpu(path, threads=threads, device=device))),
+        ("litert", probed("litert", lambda: LiteRTBackend(path, threads=threads, resolver=resolver))),
         ("numpy", lambda: NumpyBackend(path, threads=NUMPY_BLAS_THREADS)),
     )
     reasons: list[tuple[str, PayloadError]] = []

@@ -18,7 +18,7 @@ from tflite_builder import TensorSpec as TS
 from tflite_builder import single_op_model
 
 from payload.errors import BackendUnavailable, InputError, ModelError
-from payload.model import backends
+from payload.model import backends, probe
 from payload.model.backend import InferenceResult
 from payload.model.backends import open_backend
 
@@ -174,6 +174,9 @@ def test_edgetpu_passes_the_delegate_and_runs_the_compiled_twin(tmp_path, monkey
     monkeypatch.setattr(backends.ctypes, "CDLL", lambda name: object())
     monkeypatch.setattr(lite, "load_delegate", load_delegate)
     monkeypatch.setattr(lite, "Interpreter", interpreter)
+    # the simulated device exists in this process only: auto's child-process probe would not see it
+    # (the probe itself: tests/model/test_backend_probe.py)
+    monkeypatch.setattr(probe, "probe", lambda *args, **kwargs: None)
     with open_backend(model, "auto", device="pci:0") as b:
         assert b.name == "edgetpu"
         check_result(b.infer(frame), b, 2)
