@@ -124,8 +124,11 @@ chroot "$ROOT" /usr/bin/env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin HOME=/root LAN
     QEMU_CPU="$CPU" NAME="$NAME" FRAMES="$FRAMES" ${PIPCERT:+PIP_CERT=$PIPCERT} /bin/bash -s <<'EOS' | tee "$ROOT/tmp/pi5-check.log"
 set -uo pipefail
 cd /tmp
-rm -rf /opt/payload/venv
-python3 -m venv /opt/payload/venv || exit 10
+# a venv from an earlier run is kept (the dependencies take long to install under emulation);
+# payload itself is always reinstalled from the given wheel
+[ -x /opt/payload/venv/bin/python ] || python3 -m venv /opt/payload/venv || exit 10
+/opt/payload/venv/bin/pip install -q --disable-pip-version-check --force-reinstall --no-deps \
+    "/tmp/wheel/$NAME" || exit 11
 /opt/payload/venv/bin/pip install -q --disable-pip-version-check "/tmp/wheel/$NAME[litert]" || exit 11
 P=/opt/payload/venv/bin/payload
 echo "machine: $(uname -m); $(. /etc/os-release; echo "$PRETTY_NAME"); $(python3 --version)"
@@ -150,9 +153,19 @@ done
 exit $status
 EOS
 rc=${PIPESTATUS[0]}
+
+# 6. the same root with the host's (x86) /proc/cpuinfo visible, as without step 4: LiteRT may
+#    crash there; `auto` must survive that (its child-process probe) and run numpy instead
+umount "$ROOT/proc/cpuinfo" && unset 'MOUNTS[${#MOUNTS[@]}-1]'
+echo "--- without the Pi 5 /proc/cpuinfo: payload replay --backend auto --max-frames 1" \
+    | tee -a "$ROOT/tmp/pi5-check.log"
+chroot "$ROOT" /usr/bin/env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin HOME=/root LANG=C.UTF-8 \
+    QEMU_CPU="$CPU" /bin/bash -c 'cd /tmp && /opt/payload/venv/bin/payload -v replay --backend auto \
+    --max-frames 1 2>&1 | grep -E "not used|running|^model|^frames|error"; echo "exit ${PIPESTATUS[0]}"' \
+    | tee -a "$ROOT/tmp/pi5-check.log"
 set -e
 
-# 6. the result, for docs/pi5.md
+# 7. the result, for docs/pi5.md
 {
     echo "### tools/pi5_check.sh, $(date -u +%Y-%m-%d) ($( [ "$rc" = 0 ] && echo passed || echo "FAILED, exit $rc"))"
     echo
