@@ -179,9 +179,7 @@ def test_committed_labels_are_well_formed_and_split_by_scene() -> None:
     assert len(sites) >= 18 and 0.35 <= safe / len(sites) <= 0.65
 
 
-@pytest.mark.skipif(
-    not REAL.is_dir(), reason="../shared/data/real is absent (only in the project's workplace)"
-)
+@pytest.mark.shared("data/real")
 def test_committed_labels_load_with_their_images() -> None:
     for path in sorted(COMMITTED.glob("*.json")):
         lab = load_labels(path, REAL)

@@ -77,7 +77,7 @@ def test_real_sample_flight_frames_pass_the_gate():
     assert reasons == [""] * 20
 
 
-@pytest.mark.skipif(not REAL.exists(), reason="needs ../shared/data/real (the project's reference data)")
+@pytest.mark.shared("data/real/seneca")
 def test_real_oblique_views_of_drone_frames_pass_the_gate():
     rng = np.random.default_rng(3)
     gate = FrameGate(FrameGateConfig(frozen_s=0))
