@@ -173,7 +173,7 @@ set -e
          "$(dpkg-query -W -f='${Version}' qemu-user-static 2>/dev/null), QEMU_CPU=$CPU, wheel $NAME."
     echo
     echo '```'
-    grep -v '^\s*$' "$ROOT/tmp/pi5-check.log" | grep -v -E 'XNNPACK|^INFO' | tail -n 80
+    grep -v '^\s*$' "$ROOT/tmp/pi5-check.log" | grep -v 'Created TensorFlow Lite XNNPACK' | tail -n 80
     echo '```'
 } >"$OUT"
 say "result written to $OUT"
