@@ -101,7 +101,10 @@ def model_path(cfg: Config) -> Path:
         return path
     path = paths.default_model()
     if not path.is_file():
-        raise ModelError(f"the bundled model {path} is missing; pass --model MODEL.tflite")
+        raise ModelError(
+            f"the bundled model {path} is missing; pass --model MODEL.tflite "
+            f"or set {paths.MODELS_ENV} to a folder holding {paths.DEFAULT_MODEL_NAME}"
+        )
     return path
 
 
@@ -112,7 +115,9 @@ def open_model(cfg: Config) -> tuple[Backend, ModelMetadata, Path]:
 
     path = model_path(cfg)
     try:
-        backend = open_backend(path, cfg.model.backend, cfg.model.threads, cfg.model.edgetpu_device)
+        backend = open_backend(  # probe: a native runtime that crashes is an error line, not a core dump
+            path, cfg.model.backend, cfg.model.threads, cfg.model.edgetpu_device, probe=True
+        )
     except ModelError as exc:
         if str(path.name) in str(exc):
             raise
