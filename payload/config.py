@@ -38,10 +38,10 @@ class PerceptionConfig:
     theta_safe: float = -1.0  # P(safe) >= theta_safe counts as safe; < 0: from model metadata
     theta_danger: float = -1.0  # P(danger) >= theta_danger counts as danger; < 0: 1 - theta_safe
     e1: bool = True  # box blur of the unsafe mask
-    e1_kernel: int = 15
+    e1_kernel: int = 0  # odd box side; 0: from model metadata (the paper's 15 when it has none)
     e1_threshold: float = 0.1  # E1 rejects a pixel when more than this fraction of its box is unsafe
     e2: bool = True  # temporal history of unsafe classifications
-    e2_history: int = 5
+    e2_history: int = 0  # frames; 0: from model metadata (the paper's 5 when it has none)
     square: float = 0.25  # central square side: fraction of the shorter side if <= 1, else pixels
     min_clearance_px: float = 8.0  # minimum distance of the landing pixel to any unsafe pixel
     min_clearance_m: float = 0.0  # > 0: derive the pixel clearance from altitude and intrinsics
@@ -260,10 +260,12 @@ def validate_perception(p: PerceptionConfig) -> None:
             )
     if not 0.0 <= p.e1_threshold < 1.0:
         raise ConfigError(f"config key perception.e1_threshold: {p.e1_threshold} must be in [0, 1)")
-    if p.e1_kernel < 1 or p.e1_kernel % 2 == 0:
-        raise ConfigError(f"config key perception.e1_kernel: {p.e1_kernel} must be an odd number >= 1")
-    if p.e2_history < 1:
-        raise ConfigError(f"config key perception.e2_history: {p.e2_history} must be >= 1")
+    if p.e1_kernel != 0 and (p.e1_kernel < 1 or p.e1_kernel % 2 == 0):
+        raise ConfigError(
+            f"config key perception.e1_kernel: {p.e1_kernel} must be an odd number >= 1 (0: model default)"
+        )
+    if p.e2_history < 0:
+        raise ConfigError(f"config key perception.e2_history: {p.e2_history} must be >= 1 (0: model default)")
     if p.square <= 0:
         raise ConfigError(f"config key perception.square: {p.square} must be > 0")
 

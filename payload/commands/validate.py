@@ -26,8 +26,7 @@ from payload.commands.replay import (
 )
 from payload.errors import InputError, PayloadError
 from payload.model.backend import InferenceResult
-from payload.perception import probabilities
-from payload.perception.pipeline import Perception, SiteEvaluator, square_side_mask_px
+from payload.perception.pipeline import Perception
 from payload.perception.runner import FrameItem, run_video
 from payload.perception.validation import (
     COMBOS,
@@ -77,19 +76,14 @@ def validate_video(
     if entry.square is not None:
         perc_cfg = dataclasses.replace(perc_cfg, square=entry.square)
     perception = Perception(meta, perc_cfg, backend.input)
-    configured = SiteEvaluator(perception.settings)
     sweep = SweepEvaluator(perception.settings)
     frames = [0]
+    prediction = [0.0]
 
     def on_result(item: FrameItem, result: InferenceResult) -> None:
-        p_safe, p_danger = probabilities.safe_danger(result.probabilities, meta)
-        geo = perception.geometry(item.frame.shape)
-        if p_safe.shape != (geo.model_h, geo.model_w):
-            geo = geo.with_model_size(p_safe.shape[1], p_safe.shape[0])
-        scale = min(geo.sx, geo.sy)
-        unsafe = configured.unsafe(p_safe, p_danger)
-        configured.judge(unsafe, square_side_mask_px(configured.settings.square, scale))
-        sweep.update(p_safe, p_danger, scale)
+        d = perception.decide(result, item.timestamp, item.frame.shape)  # the configured setting
+        sweep.update(d.p_safe, d.p_danger, d.square_scale)  # every other setting, on the same planes
+        prediction[0] = d.safety_prediction
         frames[0] += 1
         progress.update(frames[0])
 
@@ -101,7 +95,7 @@ def validate_video(
         progress.close()
         print(f"warning: video {entry.video} ended after {frames[0]} of the {declared} frames its header "
               "declares (truncated or corrupt?); its prediction covers the frames read", file=sys.stderr)
-    return VideoResult(entry, frames[0], configured.vote.prediction, sweep.predictions())
+    return VideoResult(entry, frames[0], prediction[0], sweep.predictions())
 
 
 def main(args: argparse.Namespace) -> int:

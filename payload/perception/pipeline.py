@@ -63,6 +63,13 @@ class FrameDecision:
     geometry: preprocess.CropGeometry | None = None
     danger_mask: np.ndarray | None = None  # confidently dangerous pixels (before E1/E2), for overlays
     gate_reason: str = ""  # why the frame gate rejected this frame ("" when it passed)
+    p_safe: np.ndarray | None = None  # the planes this decision was made from (validate's θs sweep
+    p_danger: np.ndarray | None = None  # judges other settings on exactly these)
+
+    @property
+    def square_scale(self) -> float:
+        """Mask pixels per source pixel for the central square (see `square_scale`)."""
+        return square_scale(self.geometry) if self.geometry is not None else 1.0
 
 
 @dataclass(frozen=True)
@@ -80,7 +87,13 @@ class PostSettings:
 
 
 def settings_from_config(cfg: PerceptionConfig, meta: ModelMetadata) -> PostSettings:
-    """Resolve thresholds (negative: from the model metadata; θd defaults to 1 - θs) and check E1."""
+    """Resolve the model-dependent settings: defaults < model metadata < config file < --set/flags.
+
+    A config value left at its "from the model" sentinel (θs/θd negative, e1_kernel/e2_history 0)
+    takes the metadata's value (itself the paper's default when a model has no metadata); any value
+    the user set wins. θd alone given defaults to 1 - θs. Bad metadata values are a `ModelError`.
+    """
+    validate_perception(cfg)
     if cfg.theta_safe < 0 and cfg.theta_danger < 0:
         ts, td = meta.theta_safe, meta.theta_danger
         for name, v in (("theta_safe", ts), ("theta_danger", td)):
@@ -88,10 +101,19 @@ def settings_from_config(cfg: PerceptionConfig, meta: ModelMetadata) -> PostSett
                 raise ModelError(f"model metadata {name} {v} is outside [0, 1]; fix the model's .json")
     else:
         ts, td = masks.resolve_thresholds(cfg.theta_safe, cfg.theta_danger, meta.theta_safe)
-    validate_perception(cfg)
+    e1_kernel, e2_history = cfg.e1_kernel or meta.e1_kernel, cfg.e2_history or meta.e2_history
+    if not cfg.e1_kernel and not (isinstance(e1_kernel, int) and e1_kernel >= 1 and e1_kernel % 2 == 1):
+        raise ModelError(f"model metadata e1_kernel {e1_kernel!r} must be an odd integer >= 1")
+    if not cfg.e2_history and not (isinstance(e2_history, int) and e2_history >= 1):
+        raise ModelError(f"model metadata e2_history {e2_history!r} must be an integer >= 1")
     return PostSettings(
-        float(ts), float(td), cfg.e1, cfg.e1_kernel, cfg.e1_threshold, cfg.e2, cfg.e2_history, cfg.square
+        float(ts), float(td), cfg.e1, e1_kernel, cfg.e1_threshold, cfg.e2, e2_history, cfg.square
     )
+
+
+def square_scale(geo: preprocess.CropGeometry) -> float:
+    """Mask pixels per source pixel for the central square: the smaller axis scale."""
+    return min(geo.sx, geo.sy)
 
 
 def square_side_mask_px(square: float, mask_px_per_source_px: float) -> float:
@@ -235,7 +257,7 @@ class Perception:
             geo = geo.with_model_size(mask_w, mask_h)
         to_mask = max(geo.sx, geo.sy)  # mask pixels per source pixel, conservative
         t2 = time.perf_counter()
-        side = square_side_mask_px(self.settings.square, min(geo.sx, geo.sy))
+        side = square_side_mask_px(self.settings.square, square_scale(geo))
         frac, ok, prediction, box = self.evaluator.judge(unsafe, side)
         t3 = time.perf_counter()
         timings["verdict"] = (t3 - t2) * 1e3
@@ -271,6 +293,8 @@ class Perception:
             geometry=geo,
             danger_mask=masks.danger_mask(p_danger, self.settings.theta_danger),
             gate_reason=gate.reason,
+            p_safe=p_safe,
+            p_danger=p_danger,
         )
         self._index += 1
         return decision
