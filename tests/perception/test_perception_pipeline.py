@@ -62,7 +62,11 @@ def test_post_processing_figure_raw_e1_e2_and_both():
     assert pred["e1"] < pred["raw"] and pred["e1"] > 0.0  # E1 alone lowers the prediction
     assert pred["e2"] < pred["raw"] and pred["e2"] > 0.0  # E2 alone lowers the prediction
     assert pred["e1e2"] == 0.0  # together they reject the site in every frame
-    assert pred == {"raw": 1.0, "e1": 0.5, "e2": pytest.approx(pred["e2"]), "e1e2": 0.0}
+    # E2 (5 frames): a pixel is unsafe if unsafe in any frame of the window; two hazard frames
+    # (35 % each, independent) leave 1 - 0.65**2 = 58 % of the square unsafe, one leaves 35 %.
+    # Hazards come in frames 0,1 of every 4, so every window from frame 1 on holds two of them:
+    # only frame 0 is judged safe, 1 of 20.
+    assert pred == {"raw": 1.0, "e1": 0.5, "e2": 1 / 20, "e1e2": 0.0}
 
 
 def test_decision_fields_and_source_coordinates():
