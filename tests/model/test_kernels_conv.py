@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tflite_builder import TensorSpec, assert_exact, random_q, single_op_model
+from tflite_builder import TensorSpec, assert_exact, random_q, run_emulator, run_reference, single_op_model
 
 from payload.model.kernels.conv import accumulator_dtype
 from payload.model.kernels.quant import mbqm, quantize_multiplier, single_rounding_mbqm
@@ -43,7 +44,8 @@ def conv_model(rng, *, dtype, h, w, ci, co, k, s, d, padding, act, depthwise=Fal
     ]
     if bias:
         b_scale = list(s_in * np.atleast_1d(w_scale) * np.ones(oc)) if dtype == "int8" else s_in * w_scale
-        tensors.append(TensorSpec("b", (oc,), "int32", b_scale, 0, 0, rng.integers(-20000, 20000, oc)))
+        values = rng.integers(-20000, 20000, oc) * (0 if bias == "zero" else 1)  # "zero": same draws, bias 0
+        tensors.append(TensorSpec("b", (oc,), "int32", b_scale, 0, 0, values))
     else:
         tensors.append(None)
     y = TensorSpec("y", (1, oh, ow, oc), dtype, s_out, zp_out)
@@ -206,3 +208,55 @@ def test_float64_fallback_for_large_weight_sums():
         np.zeros((1, 6, 6, ci), np.uint8),
     ):
         assert_exact(model, [x])
+
+
+def _no_bias_pair(seed: int, dtype: str, depthwise: bool = False):
+    """The same random conv twice: without a bias input, and with an explicit all-zero bias."""
+    kw = dict(dtype=dtype, h=9, w=11, ci=3, co=5, k=(3, 3), s=(1, 1), d=(1, 1), padding="SAME",
+              act="NONE", depthwise=depthwise, mult=2)  # fmt: skip
+    without = conv_model(np.random.default_rng(seed), bias=False, **kw)
+    zero = conv_model(np.random.default_rng(seed), bias="zero", **kw)
+    assert not load_model(zero).tensors[2].data.any()
+    return without, zero
+
+
+@pytest.mark.parametrize("dtype", ["int8", "uint8"])
+@pytest.mark.parametrize("depthwise", [False, True])
+def test_conv_without_bias_is_the_reference_with_a_zero_bias(dtype, depthwise):
+    """A conv with no bias input (optional tensor -1) computes exactly what LiteRT's BUILTIN_REF
+    computes for the same layer with an all-zero bias (LiteRT itself refuses the bias-less
+    quantized CONV_2D, so the zero-bias twin is the oracle)."""
+    without, zero = _no_bias_pair(11 + depthwise, dtype, depthwise)
+    x = random_q(np.random.default_rng(5), (1, 9, 11, 3), dtype)
+    ref = run_reference(zero, [x])[0]
+    emu = run_emulator(without, [x])[0]
+    assert emu.dtype == ref.dtype and np.array_equal(emu, ref)
+    assert len(np.unique(ref)) > 5  # a real output, not a clamped constant
+
+
+def test_conv_with_multipliers_above_one_takes_the_mbqm_fast_path_exactly():
+    """Per-channel scales where some requant multipliers are > 1 (left shift) and others < 1: the
+    layer leaves the folded-bias fast path for `quant.mbqm_fast`, whose rounding of ties (right
+    shift, negative values) must still match LiteRT bit for bit."""
+    rng = np.random.default_rng(21)
+    h, w, ci, co = 48, 48, 8, 8
+    s_in, s_out = 0.05, 0.01
+    w_scale = [0.4, 0.001, 0.3, 0.002, 0.5, 0.0015, 0.25, 0.003]  # multipliers 2.0 .. 0.005
+    wq = rng.integers(-127, 128, (co, 3, 3, ci))
+    model = single_op_model(
+        "CONV_2D",
+        [
+            TensorSpec("x", (1, h, w, ci), "int8", s_in, -3),
+            TensorSpec("w", wq.shape, "int8", w_scale, 0, 0, wq),
+            TensorSpec("b", (co,), "int32", [s_in * v for v in w_scale], 0, 0, rng.integers(-50, 50, co)),
+        ],
+        [TensorSpec("y", (1, h, w, co), "int8", s_out, 2)],
+        dict(padding="SAME", stride_h=1, stride_w=1, dilation_h_factor=1, dilation_w_factor=1,
+             fused_activation_function="NONE"),
+        version=3,
+    )
+    shifts = [quantize_multiplier(float(np.float32(s_in) * np.float32(v)) / s_out)[1] for v in w_scale]
+    assert max(shifts) > 0 and min(shifts) < 0  # both kinds of channel
+    ref = assert_exact(model, [random_q(rng, (1, h, w, ci), "int8")])[0]
+    small = ref[..., 1::2]  # the channels with a right shift, where the tie rule matters
+    assert len(np.unique(small)) > 10

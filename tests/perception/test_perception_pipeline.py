@@ -186,3 +186,16 @@ def test_output_smaller_than_input_maps_back_correctly():
     assert (d.geometry.model_w, d.geometry.crop_w) == (64, 1080)
     u, _ = d.landing_px
     assert 420 + 1080 * 40 / 64 < u < 1500  # inside the safe right part of the crop
+
+
+@pytest.mark.parametrize(("hazards", "rejected"), [(22, False), (23, True)])
+def test_default_e1_rejects_a_pixel_when_more_than_a_tenth_of_its_box_is_unsafe(hazards, rejected):
+    """The paper's E1 with the shipped defaults (15 x 15 box from the metadata, threshold 0.1):
+    22 unsafe pixels of 225 leave the centre safe, 23 (> 22.5) reject it."""
+    p = Perception(META, PerceptionConfig(theta_safe=0.5, theta_danger=0.5, e2=False), SPEC)
+    f = np.full((SIZE, SIZE), 0.9, np.float32)
+    ring = [(57, x) for x in range(57, 72)] + [(71, x) for x in range(57, 72)]  # top and bottom rows
+    for y, x in ring[:hazards]:
+        f[y, x] = 0.1
+    unsafe = p.decide(result_from_p_safe(f), 0.0, (SIZE, SIZE)).unsafe_mask
+    assert bool(unsafe[64, 64]) == rejected

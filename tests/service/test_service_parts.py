@@ -90,11 +90,12 @@ def test_capture_thread_sleeps_when_no_camera():
 
     cap = CaptureThread("/dev/video0", lambda f: None, lambda s, d: None, opener=opener, backoff_s=(0.1, 0.4))
     cap.start()
-    t0 = time.thread_time()
+    clock = time.pthread_getcpuclockid(cap._thread.ident)  # the capture thread's own CPU clock
     time.sleep(1.0)
+    cpu_s = time.clock_gettime(clock)
     cap.stop()
-    assert len(calls) <= 6  # 0.1, 0.2, 0.4, 0.4 ...: no spinning
-    assert time.thread_time() - t0 < 0.2
+    assert 2 <= len(calls) <= 6  # it retries, with back-off 0.1, 0.2, 0.4, 0.4 ...: no spinning
+    assert cpu_s < 0.2  # CPU time, not wall time: holds on a loaded machine too (a spin burns ~1 s)
 
 
 def test_non_looping_file_ends(tmp_path):
@@ -251,8 +252,16 @@ def test_target_above_horizon_is_refused():
 
 
 def test_stale_telemetry_is_not_used():
+    """Each stale input on its own (the windows' edges are in test_targeting.py)."""
     intr = intrinsics_for(CAM, 320, 240)
-    tel = _telemetry()
-    tgt, _ = solve_target((200.0, 100.0), intr, CAM, MavlinkConfig(), tel, NOW + 5_000_000_000,
-                          NOW + 5_000_000_000)
-    assert tgt.distance == 0.0  # rangefinder 5 s old, attitude too far from the exposure
+    later = NOW + 5_000_000_000
+    tel = _telemetry()  # attitude matched to an exposure at NOW; the rangefinder read at NOW
+    tgt, why = solve_target((200.0, 100.0), intr, CAM, MavlinkConfig(), tel, NOW, later)  # sent 5 s later
+    assert why == "" and tgt.distance == 0.0  # the rangefinder is 5 s old by now
+    fresh = solve_target((200.0, 100.0), intr, CAM, MavlinkConfig(), tel, NOW, NOW)[0]
+    assert fresh.distance > 10.0  # the same rangefinder, fresh: used
+    old_attitude = _telemetry(height=None)  # attitude 5 s before the exposure: LOCAL_FRD cannot level
+    local = MavlinkConfig(frame="LOCAL_FRD")
+    tgt, why = solve_target((200.0, 100.0), intr, CAM, local, old_attitude, later, later)
+    assert tgt is None and "attitude" in why
+    assert solve_target((200.0, 100.0), intr, CAM, local, old_attitude, NOW, NOW)[0] is not None

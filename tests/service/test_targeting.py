@@ -1,0 +1,256 @@
+"""LANDING_TARGET geometry against an independent oracle, and the staleness windows at their edges.
+
+Expected angles come from `geometry_oracle` (closed-form pinhole + scipy rotations, never
+`payload.geometry`); telemetry goes in as real MAVLink messages through `Telemetry.update`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import geometry_oracle as oracle
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from payload.config import CameraConfig, MavlinkConfig
+from payload.mavlink.telemetry import Telemetry
+from payload.service.targeting import ATTITUDE_MATCH_NS, TELEMETRY_MAX_AGE_NS, intrinsics_for, solve_target
+
+W, H, HFOV = 320, 240, 60.0
+FX = (W / 2) / math.tan(math.radians(HFOV) / 2)  # the spec's fx = (W/2)/tan(HFOV/2), square pixels
+CX, CY = W / 2, H / 2
+CAPTURE = 50_000_000_000
+HEIGHT = 12.0
+YAW_IN_VEHICLE_FRAME, YAW_IN_EARTH_FRAME = 64, 128
+EXACT = 1e-9
+
+
+def attitude_msg(roll, pitch, yaw):
+    return mav.MAVLink_attitude_message(0, roll, pitch, yaw, 0.0, 0.0, 0.0)
+
+
+def gimbal_msg(roll, pitch, yaw, earth):
+    q = oracle.gimbal_quaternion_wxyz(roll, pitch, yaw)
+    flags = YAW_IN_EARTH_FRAME if earth else YAW_IN_VEHICLE_FRAME
+    return mav.MAVLink_gimbal_device_attitude_status_message(0, 0, 0, flags, q, 0.0, 0.0, 0.0, 0)
+
+
+def rangefinder_msg(metres):
+    return mav.MAVLink_distance_sensor_message(0, 10, 4000, round(metres * 100), 0, 0, 25, 0)
+
+
+def position_msg(n, e, d):
+    return mav.MAVLink_local_position_ned_message(0, n, e, d, 0.0, 0.0, 0.0)
+
+
+def telemetry(vehicle=None, gimbal=None, earth=False, height=HEIGHT, position=None, rx=CAPTURE):
+    t = Telemetry()
+    if vehicle is not None:
+        t.update(attitude_msg(*vehicle), rx)
+    if gimbal is not None:
+        t.update(gimbal_msg(*gimbal, earth), rx)
+    if height is not None:
+        t.update(rangefinder_msg(height), rx)
+    if position is not None:
+        t.update(position_msg(*position), rx)
+    return t
+
+
+def solve(pixel, tel, cam=None, link=None, capture=CAPTURE, now=CAPTURE):
+    cam = cam or CameraConfig(hfov_deg=HFOV)
+    return solve_target(pixel, intrinsics_for(cam, W, H), cam, link or MavlinkConfig(), tel, capture, now)
+
+
+def assert_angles(tgt, ray):
+    """The sent angles are the oracle's, and ArduPilot's rebuilt line of sight is the oracle's ray."""
+    assert (tgt.angle_x, tgt.angle_y) == pytest.approx(oracle.ardupilot_angles(ray), abs=EXACT)
+    los = oracle.ardupilot_los(tgt.angle_x, tgt.angle_y)
+    assert los == pytest.approx(ray / np.linalg.norm(ray), abs=EXACT)
+
+
+PIXEL = (230.0, 75.0)
+R_M = oracle.mount_ray(*PIXEL, FX, FX, CX, CY)
+VEHICLE = (0.12, -0.08, 0.7)  # tilted and yawed
+
+
+def test_fixed_camera_straight_down_level_vehicle():
+    tgt, why = solve(PIXEL, telemetry(vehicle=(0.0, 0.0, 0.0)))
+    r_b = oracle.body_from_fixed_mount(R_M, (0.0, math.radians(-90), 0.0))
+    assert why == "" and tgt.frame == "BODY_FRD" and tgt.form == "angles"
+    assert_angles(tgt, r_b)
+    assert tgt.angle_x > 0 and tgt.angle_y < 0  # right of and above the centre: body +y, +x (spec §2)
+    assert tgt.distance == pytest.approx(HEIGHT * np.linalg.norm(r_b) / r_b[2], rel=1e-9)
+
+
+@pytest.mark.parametrize("mount", [(0.0, -90.0, 0.0), (10.0, -75.0, 0.0), (0.0, -80.0, 30.0),
+                                   (-8.0, -60.0, -45.0)])  # fmt: skip
+def test_fixed_mount_roll_pitch_yaw_on_a_tilted_vehicle(mount):
+    cam = CameraConfig(hfov_deg=HFOV, mount_roll_deg=mount[0], mount_pitch_deg=mount[1],
+                       mount_yaw_deg=mount[2])  # fmt: skip
+    tel = telemetry(vehicle=VEHICLE)
+    r_b = oracle.body_from_fixed_mount(R_M, tuple(math.radians(a) for a in mount))
+    body, _ = solve(PIXEL, tel, cam)
+    assert_angles(body, r_b)  # a body-fixed camera: the vehicle's tilt does not enter BODY_FRD
+    local, _ = solve(PIXEL, tel, cam, MavlinkConfig(frame="LOCAL_FRD"))
+    r_n = oracle.attitude(*VEHICLE).apply(r_b)
+    assert local.frame == "LOCAL_FRD"
+    assert_angles(local, oracle.local_frd_from_earth(r_n, VEHICLE[2]))
+    assert body.distance == pytest.approx(HEIGHT * np.linalg.norm(r_n) / r_n[2], rel=1e-9)
+
+
+GIMBALS = [  # (roll, pitch, yaw) of a horizon-stabilised gimbal
+    (0.0, math.radians(-90), 0.0),
+    (math.radians(12), math.radians(-80), 0.0),  # gimbal roll
+    (0.0, math.radians(-60), 0.0),  # gimbal pitch
+    (0.0, math.radians(-75), math.radians(35)),  # gimbal yaw
+    (math.radians(-7), math.radians(-70), math.radians(-120)),  # all three
+]
+
+
+@pytest.mark.parametrize("gimbal", GIMBALS)
+@pytest.mark.parametrize("earth", [False, True], ids=["yaw-body", "yaw-earth"])
+def test_stabilised_gimbal_body_and_local_frd(gimbal, earth):
+    tel = telemetry(vehicle=VEHICLE, gimbal=gimbal, earth=earth)
+    r_n = oracle.earth_ray(R_M, gimbal, VEHICLE[2], earth)
+    body, why = solve(PIXEL, tel)
+    assert why == ""
+    assert_angles(body, oracle.body_from_earth(r_n, VEHICLE))
+    local, _ = solve(PIXEL, tel, link=MavlinkConfig(frame="LOCAL_FRD"))
+    assert_angles(local, oracle.local_frd_from_earth(r_n, VEHICLE[2]))
+    assert body.distance == pytest.approx(HEIGHT * np.linalg.norm(r_n) / r_n[2], rel=1e-9)
+
+
+def test_earth_and_body_referenced_yaw_differ_by_the_vehicle_heading():
+    """The same reported yaw means different rays; earth yaw = vehicle heading + body yaw gives the same."""
+    g_body = (0.0, math.radians(-70), math.radians(20))
+    g_earth = (0.0, math.radians(-70), math.radians(20) + VEHICLE[2])
+    a, _ = solve(PIXEL, telemetry(vehicle=VEHICLE, gimbal=g_body, earth=False))
+    b, _ = solve(PIXEL, telemetry(vehicle=VEHICLE, gimbal=g_body, earth=True))
+    c, _ = solve(PIXEL, telemetry(vehicle=VEHICLE, gimbal=g_earth, earth=True))
+    assert abs(a.angle_x - b.angle_x) + abs(a.angle_y - b.angle_y) > math.radians(5)
+    assert (c.angle_x, c.angle_y) == pytest.approx((a.angle_x, a.angle_y), abs=EXACT)
+
+
+def test_mount_status_centidegrees_body_relative_yaw():
+    tel = telemetry(vehicle=VEHICLE)
+    pitch, roll, yaw = -7500, 500, 2500  # centidegrees: pointing_a pitch, _b roll, _c yaw
+    tel.update(mav.MAVLink_mount_status_message(0, 0, pitch, roll, yaw), CAPTURE)
+    gimbal = tuple(math.radians(c / 100) for c in (roll, pitch, yaw))
+    r_n = oracle.earth_ray(R_M, gimbal, VEHICLE[2], yaw_earth=False)
+    tgt, _ = solve(PIXEL, tel)
+    assert_angles(tgt, oracle.body_from_earth(r_n, VEHICLE))
+
+
+@pytest.mark.parametrize("gimbal", [None, GIMBALS[4]])
+def test_px4_tangents_of_the_body_ray(gimbal):
+    tel = telemetry(vehicle=VEHICLE, gimbal=gimbal, earth=True)
+    if gimbal is None:
+        r_b = oracle.body_from_fixed_mount(R_M, (0.0, math.radians(-90), 0.0))
+    else:
+        r_b = oracle.body_from_earth(oracle.earth_ray(R_M, gimbal, VEHICLE[2], True), VEHICLE)
+    tgt, _ = solve(PIXEL, tel, link=MavlinkConfig(px4_mode="tangents"))
+    assert tgt.form == "tangents" and tgt.frame == "BODY_FRD"
+    assert (tgt.angle_x, tgt.angle_y) == pytest.approx(oracle.px4_tangents(r_b), abs=EXACT)
+
+
+@pytest.mark.parametrize("gimbal", [None, GIMBALS[3]])
+def test_px4_local_ned_is_where_the_ray_meets_the_ground(gimbal):
+    pos = (5.0, -3.0, -HEIGHT)
+    tel = telemetry(vehicle=VEHICLE, gimbal=gimbal, position=pos)
+    if gimbal is None:
+        r_n = oracle.attitude(*VEHICLE).apply(
+            oracle.body_from_fixed_mount(R_M, (0.0, math.radians(-90), 0.0))
+        )
+    else:
+        r_n = oracle.earth_ray(R_M, gimbal, VEHICLE[2], False)
+    tgt, _ = solve(PIXEL, tel, link=MavlinkConfig(px4_mode="local_ned"))
+    assert tgt.form == "local_ned" and tgt.frame == "LOCAL_NED"
+    assert tgt.position == pytest.approx(tuple(oracle.ground_point(pos, r_n, HEIGHT)), abs=1e-9)
+    assert tgt.position[2] == pytest.approx(0.0, abs=1e-9)  # on the ground
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    u=st.floats(0, W), v=st.floats(0, H),
+    g_roll=st.floats(-25, 25), g_pitch=st.floats(-89, -40), g_yaw=st.floats(-180, 180),
+    v_roll=st.floats(-30, 30), v_pitch=st.floats(-30, 30), v_yaw=st.floats(-180, 180),
+    earth=st.booleans(), local=st.booleans(),
+)  # fmt: skip
+def test_any_gimbal_pose_matches_the_oracle(
+    u, v, g_roll, g_pitch, g_yaw, v_roll, v_pitch, v_yaw, earth, local
+):
+    gimbal = tuple(math.radians(a) for a in (g_roll, g_pitch, g_yaw))
+    vehicle = tuple(math.radians(a) for a in (v_roll, v_pitch, v_yaw))
+    r_n = oracle.earth_ray(oracle.mount_ray(u, v, FX, FX, CX, CY), gimbal, vehicle[2], earth)
+    ray = oracle.local_frd_from_earth(r_n, vehicle[2]) if local else oracle.body_from_earth(r_n, vehicle)
+    assume(abs(ray[2]) > 1e-3 * np.linalg.norm(ray))  # clear of the horizon either way
+    tel = telemetry(vehicle=vehicle, gimbal=gimbal, earth=earth)
+    tgt, why = solve((u, v), tel, link=MavlinkConfig(frame="LOCAL_FRD" if local else "BODY_FRD"))
+    if ray[2] < 0:
+        assert tgt is None and "below" in why
+    else:
+        assert_angles(tgt, ray)
+
+
+# --- staleness windows: just inside and just outside each limit ----------------------------------
+
+
+@pytest.mark.parametrize("offset", [-ATTITUDE_MATCH_NS, ATTITUDE_MATCH_NS])
+def test_attitude_within_the_match_window_of_the_exposure_is_used(offset):
+    tel = telemetry(vehicle=VEHICLE, height=None, rx=CAPTURE + offset)
+    tgt, why = solve(PIXEL, tel, link=MavlinkConfig(frame="LOCAL_FRD"), now=CAPTURE + abs(offset))
+    assert why == "" and tgt is not None
+
+
+@pytest.mark.parametrize("offset", [-ATTITUDE_MATCH_NS - 1, ATTITUDE_MATCH_NS + 1])
+def test_attitude_just_outside_the_match_window_is_not(offset):
+    tel = telemetry(vehicle=VEHICLE, height=None, rx=CAPTURE + offset)
+    tgt, why = solve(PIXEL, tel, link=MavlinkConfig(frame="LOCAL_FRD"), now=CAPTURE + abs(offset))
+    assert tgt is None and why == "no vehicle attitude near the exposure time"
+
+
+def test_the_attitude_match_window_is_200_ms():
+    assert ATTITUDE_MATCH_NS == 200_000_000  # the docs and the spec name this number
+
+
+def test_gimbal_attitude_age_limit():
+    gimbal = GIMBALS[3]
+    tel = telemetry(vehicle=VEHICLE, gimbal=gimbal, rx=CAPTURE)
+    inside, why = solve(PIXEL, tel, now=CAPTURE + TELEMETRY_MAX_AGE_NS)
+    assert why == ""
+    assert_angles(inside, oracle.body_from_earth(oracle.earth_ray(R_M, gimbal, VEHICLE[2], False), VEHICLE))
+    tgt, why = solve(PIXEL, tel, now=CAPTURE + TELEMETRY_MAX_AGE_NS + 1)
+    assert tgt is None and why == "gimbal attitude is stale"  # never fall back to the fixed mount
+
+
+def test_height_age_limit_rangefinder_then_relative_altitude():
+    tel = telemetry(vehicle=VEHICLE, rx=CAPTURE)
+    inside, _ = solve(PIXEL, tel, now=CAPTURE + TELEMETRY_MAX_AGE_NS)
+    assert inside.distance > HEIGHT
+    outside, why = solve(PIXEL, tel, now=CAPTURE + TELEMETRY_MAX_AGE_NS + 1)
+    assert why == "" and outside.distance == 0.0  # unknown range: 0, the autopilot uses its own
+    alt = telemetry(vehicle=VEHICLE, height=None, rx=CAPTURE)
+    alt.update(mav.MAVLink_global_position_int_message(0, 0, 0, 0, 20_000, 0, 0, 0, 0), CAPTURE + 1)
+    assert solve(PIXEL, alt, now=CAPTURE + 1 + TELEMETRY_MAX_AGE_NS)[0].distance > 20.0
+    assert solve(PIXEL, alt, now=CAPTURE + 2 + TELEMETRY_MAX_AGE_NS)[0].distance == 0.0
+
+
+def test_the_telemetry_age_limit_is_1_s():
+    assert TELEMETRY_MAX_AGE_NS == 1_000_000_000
+
+
+EDGES = [(ATTITUDE_MATCH_NS, True), (ATTITUDE_MATCH_NS + 1, False), (-ATTITUDE_MATCH_NS, True),
+         (-ATTITUDE_MATCH_NS - 1, False)]  # fmt: skip
+
+
+@pytest.mark.parametrize(("offset", "ok"), EDGES)
+def test_local_ned_position_must_match_the_exposure(offset, ok):
+    tel = telemetry(vehicle=VEHICLE, rx=CAPTURE)
+    tel.update(position_msg(5.0, -3.0, -HEIGHT), CAPTURE + offset)
+    tgt, why = solve(PIXEL, tel, link=MavlinkConfig(px4_mode="local_ned"), now=CAPTURE)
+    assert (tgt is not None) == ok
+    if not ok:
+        assert why == "LOCAL_NED needs attitude, local position and a height"
