@@ -89,18 +89,34 @@ def test_dead_serial_port_degrades_names_the_port_and_retries():
         link.stop()
 
 
-def test_serial_port_vanishing_reconnects_when_it_returns():
+def test_serial_port_vanishing_reconnects_when_it_returns(tmp_path):
+    """The port is a stable name (like /dev/serial/by-id/...) for whichever pty is plugged in now."""
+    port = tmp_path / "ttyFC"
     fc = PtyAutopilot()
-    states = []
-    link = MavLink(parse_connection(f"{fc.path}:921600"), lambda m: None,
-                   on_state=lambda s, d: states.append(s), backoff_s=(0.05, 0.1))
+    port.symlink_to(fc.path)
+    states, received = [], []
+    link = MavLink(parse_connection(f"{port}:921600"), received.append,
+                   on_state=lambda s, d: states.append(s), backoff_s=(0.05, 0.1))  # fmt: skip
     link.start()
+    back = None
     try:
         assert _wait(lambda: link.state == "open")
         os.close(fc.master)  # the cable is pulled: reads fail
         assert _wait(lambda: "down" in states)
+        port.unlink()
+        back = PtyAutopilot()  # plugged in again (a new pty behind the same name)
+        port.symlink_to(back.path)
+        assert _wait(lambda: states[-1] == "open" and link.state == "open", timeout=10), states
+        assert states.index("down") < len(states) - 1
+        back.send(mav.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3))
+        assert _wait(lambda: any(m.get_type() == "HEARTBEAT" for m in received))  # traffic flows again
+        assert link.send(mm.heartbeat("active"))
+        back.pump(0.3)
+        assert any(m.get_type() == "HEARTBEAT" for m in back.got)  # and goes out on the new port
     finally:
         link.stop()
+        if back is not None:
+            os.close(back.master)
 
 
 @pytest.mark.parametrize("n", [50])

@@ -3,6 +3,9 @@
 The scene is dark (unsafe) except one bright box; the fake backend calls bright pixels safe, so the
 landing pixel is the box centre, (230, 75) in a 320x240 frame with HFOV 60 deg (fx = 277.1 px).
 Angle tolerance 1.5 deg (about 7 px: the pixel is chosen on a 64x64 mask, 3.75 source px per cell).
+Expected angles come from `geometry_oracle` (closed-form pinhole + scipy rotations), never from the
+product's own geometry. No assertion here is a wall-clock rate or latency (those are in
+benchmarks/service.py): a loaded machine may slow the loop down, never make it wrong.
 """
 
 from __future__ import annotations
@@ -10,23 +13,27 @@ from __future__ import annotations
 import math
 import time
 
+import geometry_oracle as oracle
 import numpy as np
 import pytest
 from svc_fakes import SAFE_BOX, FakeRecipe, SwitchableSource, write_video
 from svc_harness import make_config, running
 
-from payload import geometry as g
 from payload.mavlink.messages import TELEMETRY_MESSAGES
 
 TOL = math.radians(1.5)
+HEARTBEAT_TIMEOUT_S = 3.0  # a peer silent this long is gone (app.HEARTBEAT_TIMEOUT_S, RebootDetector)
 U = (SAFE_BOX[0] + SAFE_BOX[2]) / 2
 V = (SAFE_BOX[1] + SAFE_BOX[3]) / 2
 
 
+FX = 160.0 / math.tan(math.radians(30.0))
+R_M = oracle.mount_ray(U, V, FX, FX, 160.0, 120.0)
+DOWN = (0.0, math.radians(-90), 0.0)
+
+
 def expected_angles():
-    intr = g.make_intrinsics(320, 240, hfov_deg=60.0)
-    r_b = g.body_from_mount_fixed(0.0, math.radians(-90), 0.0) @ g.mount_ray_for_pixel(intr, U, V)
-    return g.angles_from_ray(r_b)
+    return oracle.ardupilot_angles(oracle.body_from_fixed_mount(R_M, DOWN))
 
 
 def _gaps(items):
@@ -39,14 +46,14 @@ def test_landing_target_stream_from_a_video(fc, tmp_path):
     cfg = make_config(fc.port, camera__source=video, camera__loop="true",
                       service__status_file=tmp_path / "status.json")
     with running(cfg) as svc:
-        got = fc.wait_for("LANDING_TARGET", count=40, timeout=12)
+        got = fc.wait_for("LANDING_TARGET", count=40, timeout=30)
         assert len(got) >= 40, f"only {len(got)} LANDING_TARGET"
         t_start = got[10].t
-        time.sleep(1.2)
+        fc.wait_for("LANDING_TARGET", count=20, since=t_start + 1e-6, timeout=30)
         snap_sent = svc.health.targets_sent
+        processed = svc.health.processed
     lts = fc.of_type("LANDING_TARGET", since=t_start)
-    rate = (len(lts) - 1) / (lts[-1].t - lts[0].t)
-    assert 12.0 <= rate <= 21.0, rate  # one per processed frame of a 20 fps video
+    assert len(lts) >= 20 and snap_sent <= processed  # at most one target per processed frame
     ax, ay = expected_angles()
     for r in lts:
         m = r.msg
@@ -57,12 +64,13 @@ def test_landing_target_stream_from_a_video(fc, tmp_path):
         assert m.angle_x > 0 and m.angle_y < 0  # right of and above the image centre
         assert m.distance == pytest.approx(12.0 / math.cos(math.hypot(m.angle_x, m.angle_y)), rel=0.02)
     # time_usec is the frame's capture time on the companion's monotonic clock (the same process clock
-    # as the simulated FC's arrival stamps here): not from the future, younger than the staleness limit
-    # on arrival (plus the FC's 5 ms socket polling), and advancing in whole frame periods
+    # as the simulated FC's arrival stamps here): never from the future, and advancing in whole frame
+    # periods. (The 250 ms age limit at sending is tested on a controlled clock in test_service_safety;
+    # the arrival latency here depends on the machine's load and is a benchmark.)
     synced = list(lts)
     assert len(synced) >= 10
     for r in synced:
-        assert 0 <= r.t * 1e6 - r.msg.time_usec < 250_000 + 20_000
+        assert r.msg.time_usec <= r.t * 1e6  # captured before it arrived
     steps = np.diff([r.msg.time_usec for r in synced]) / 50_000.0  # in frame periods of the 20 fps file
     assert np.all(steps > 0)  # strictly increasing: one message per captured frame
     # mostly whole periods (a frame dropped before inference is a step of 2); the capture thread's
@@ -84,16 +92,25 @@ def test_landing_target_stream_from_a_video(fc, tmp_path):
     assert '"link": "up"' in status and '"backend": "fake"' in status
 
 
-def test_unsafe_scene_stops_messages_within_the_staleness_limit(fc):
+def test_unsafe_scene_stops_messages(fc):
     cam = SwitchableSource(fps=20)
-    with running(make_config(fc.port), source=cam):
+    with running(make_config(fc.port), source=cam) as svc:
         assert len(fc.wait_for("LANDING_TARGET", count=10, timeout=10)) >= 10
         cam.set_safe(False)
+        t_switch_ns = cam.switched_ns
         t_switch = time.monotonic()
-        time.sleep(1.5)
+        warn = fc.wait_for("STATUSTEXT", since=t_switch, cond=lambda m: "no safe" in m.text, timeout=10)
+        processed = svc.health.processed
+        deadline = time.monotonic() + 15
+        while svc.health.processed < processed + 10 and time.monotonic() < deadline:
+            time.sleep(0.05)  # ten more unsafe frames decided
+        assert svc.health.processed >= processed + 10
         after = fc.of_type("LANDING_TARGET", since=t_switch)
-        assert all(r.t < t_switch + 0.25 + 0.1 for r in after), [r.t - t_switch for r in after]
-        warn = fc.wait_for("STATUSTEXT", since=t_switch, cond=lambda m: "no safe" in m.text, timeout=3)
+        # no target of a frame captured after the switch (time_usec is the capture time): judged by
+        # capture time, not arrival time, so a slow machine cannot break it. One frame may race the
+        # switch (read safe, stamped just after it); a service that kept sending would send many.
+        late = [r.msg.time_usec - t_switch_ns // 1000 for r in after if r.msg.time_usec > t_switch_ns // 1000]
+        assert len(late) <= 1, late
         assert warn and warn[0].msg.severity == 4  # WARNING
         cam.set_safe(True)  # and back: sending resumes
         t_back = time.monotonic()
@@ -115,8 +132,8 @@ def test_autopilot_reboot_rerequests_rates(fc):
         got = fc.wait_for("LANDING_TARGET", count=5, since=t_reboot + 0.2, timeout=5)
         assert len(got) >= 5
         # the autopilot's clock restarted, ours did not: timestamps stay on the one monotonic clock
-        late = fc.wait_for("LANDING_TARGET", count=5, since=time.monotonic() + 1.5, timeout=5)
-        assert late and all(0 <= r.t * 1e6 - r.msg.time_usec < 300_000 for r in late)
+        late = fc.wait_for("LANDING_TARGET", count=5, since=time.monotonic() + 1.5, timeout=10)
+        assert late and all(r.msg.time_usec <= r.t * 1e6 for r in late)
         assert min(r.msg.time_usec for r in late) > max(r.msg.time_usec for r in got)
 
 
@@ -148,7 +165,9 @@ def test_backend_crash_restarts_while_heartbeats_continue(fc, tmp_path):
         assert len(got) >= 5
         assert svc.supervisor.restarts == 1 and svc.supervisor.generation == 2
     hb = fc.of_type("HEARTBEAT", since=t_crash - 2)
-    assert len(hb) >= 3 and _gaps(hb).max() < 1.6
+    # 1 Hz heartbeats go on through the restart: no gap reaches the 3 s after which a peer (and our
+    # own RebootDetector) calls the other side gone; a loaded machine may stretch single periods
+    assert len(hb) >= 3 and _gaps(hb).max() < HEARTBEAT_TIMEOUT_S
 
 
 def test_repeated_backend_crashes_fall_back_and_announce(fc):
@@ -161,7 +180,7 @@ def test_repeated_backend_crashes_fall_back_and_announce(fc):
         text = fc.wait_for("STATUSTEXT", cond=lambda m: "fallback to litert" in m.text, timeout=3)
         assert text and text[0].msg.severity == 3  # ERROR: a real fault
     hb = fc.of_type("HEARTBEAT")
-    assert _gaps(hb).max() < 1.6
+    assert _gaps(hb).max() < HEARTBEAT_TIMEOUT_S
 
 
 def test_stuck_backend_is_restarted_by_the_watchdog(fc, tmp_path):
@@ -202,10 +221,8 @@ def test_stabilised_gimbal_on_a_tilted_vehicle_body_frd(tmp_path):
             got = fc.wait_for("LANDING_TARGET", count=20, timeout=10)
             time.sleep(0.5)
         lts = fc.of_type("LANDING_TARGET", since=got[10].t)
-    intr = g.make_intrinsics(320, 240, hfov_deg=60.0)
-    r_m = g.mount_ray_for_pixel(intr, U, V)
-    r_ned = g.rotation_rpy(0.0, math.radians(-80.0), att[2]) @ r_m  # gimbal yaw follows the vehicle
-    ax, ay = g.angles_from_ray(g.ned_to_body(r_ned, *att))
+    r_ned = oracle.earth_ray(R_M, (0.0, math.radians(-80.0), 0.0), att[2], yaw_earth=False)  # yaw follows
+    ax, ay = oracle.ardupilot_angles(oracle.body_from_earth(r_ned, att))
     fixed = expected_angles()
     assert abs(ax - fixed[0]) + abs(ay - fixed[1]) > math.radians(5)  # the gimbal really changed it
     for r in lts:

@@ -176,3 +176,77 @@ def test_reboot_detector():
     assert not r.on_time_boot_ms(10_000) and not r.on_time_boot_ms(10_020)
     assert not r.on_time_boot_ms(9_800)  # reordering within tolerance
     assert r.on_time_boot_ms(300)  # boot clock restarted
+
+
+def _fields(m) -> dict:
+    d = m.to_dict()
+    d.pop("mavpackettype")
+    return {k: (list(v) if isinstance(v, list | tuple) else v) for k, v in d.items()}
+
+
+def test_landing_target_angle_form_every_field():
+    """Golden: the whole message as the autopilot decodes it (no field left to chance)."""
+    _, m = _wire(mm.landing_target_angles(123_456, "LOCAL_FRD", 0.25, -0.5, 7.5))
+    assert _fields(m) == {
+        "time_usec": 123_456, "target_num": 0, "frame": mav.MAV_FRAME_LOCAL_FRD, "angle_x": 0.25,
+        "angle_y": -0.5, "distance": 7.5, "size_x": 0.0, "size_y": 0.0, "x": 0.0, "y": 0.0, "z": 0.0,
+        "q": [1.0, 0.0, 0.0, 0.0], "type": mav.LANDING_TARGET_TYPE_VISION_OTHER, "position_valid": 0,
+    }  # fmt: skip
+    assert _wire(mm.landing_target_angles(1, "BODY_FRD", 0.25, 0.5))[1].distance == 0.0  # unknown: 0
+
+
+def test_landing_target_local_ned_every_field():
+    _, m = _wire(mm.landing_target_local_ned(99, (1.5, -2.0, 10.25), 10.5, 0.125, -0.25))
+    assert _fields(m) == {
+        "time_usec": 99, "target_num": 0, "frame": mav.MAV_FRAME_LOCAL_NED, "angle_x": 0.125,
+        "angle_y": -0.25, "distance": 10.5, "size_x": 0.0, "size_y": 0.0, "x": 1.5, "y": -2.0, "z": 10.25,
+        "q": [1.0, 0.0, 0.0, 0.0], "type": mav.LANDING_TARGET_TYPE_VISION_OTHER, "position_valid": 1,
+    }  # fmt: skip
+    _, m = _wire(mm.landing_target_local_ned(99, (0.0, 0.0, 3.0), 3.0))  # only x = y = z = 0 is refused
+    assert (m.x, m.y, m.z, m.angle_x, m.angle_y) == (0.0, 0.0, 3.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        lambda: mm.landing_target_angles(-5, "BODY_FRD", 0.1, 0.1),
+        lambda: mm.landing_target_angles(1, "LOCAL_NED", 0.1, 0.1),
+        lambda: mm.landing_target_angles(1, "BODY_FRD", 0.1, math.inf),
+        lambda: mm.landing_target_angles(1, "BODY_FRD", 0.1, 0.1, math.nan),
+        lambda: mm.landing_target_angles(1, "BODY_FRD", 0.1, 0.1, math.inf),
+        lambda: mm.landing_target_local_ned(0, (1.0, 0.0, 0.0), 5.0),
+        lambda: mm.landing_target_local_ned(1, (math.nan, 0.0, 0.0), 5.0),
+        lambda: mm.landing_target_local_ned(1, (1.0, 0.0, 0.0), -1.0),
+        lambda: mm.landing_target_local_ned(1, (1.0, 0.0, 0.0), math.inf),
+    ],
+)
+def test_landing_target_refuses_every_bad_value(bad):
+    with pytest.raises(ValueError, match="LANDING_TARGET"):
+        bad()
+
+
+def test_small_positive_values_are_accepted():
+    assert mm.landing_target_angles(1, "BODY_FRD", 0.0, 0.0, 0.0).time_usec == 1
+    assert mm.landing_target_local_ned(1, (0.0, 0.0, 1e-6), 1e-6).z == 1e-6
+
+
+def test_heartbeat_and_interval_every_field():
+    _, hb = _wire(mm.heartbeat("stopping"))
+    assert _fields(hb) == {"type": 18, "autopilot": 8, "base_mode": 0, "custom_mode": 0,
+                           "system_status": mav.MAV_STATE_POWEROFF, "mavlink_version": 3}  # fmt: skip
+    assert {h: _wire(mm.heartbeat(h))[1].system_status for h in mm.SYSTEM_STATUS} == {
+        "starting": mav.MAV_STATE_BOOT, "standby": mav.MAV_STATE_STANDBY, "active": mav.MAV_STATE_ACTIVE,
+        "degraded": mav.MAV_STATE_CRITICAL, "stopping": mav.MAV_STATE_POWEROFF,
+    }  # fmt: skip
+    _, c = _wire(mm.set_message_interval(3, 4, 33, -1))
+    assert _fields(c) == {"target_system": 3, "target_component": 4, "command": 511, "confirmation": 0,
+                          "param1": 33.0, "param2": -1.0, "param3": 0.0, "param4": 0.0, "param5": 0.0,
+                          "param6": 0.0, "param7": 0.0}  # fmt: skip
+
+
+def test_statustext_exact_text_and_severity():
+    _, m = _wire(mm.statustext(mm.SEVERITY["error"], "camera lost"))
+    assert (m.severity, m.text) == (mav.MAV_SEVERITY_ERROR, "PLD: camera lost")
+    _, m = _wire(mm.statustext(mm.SEVERITY["info"], "é" + "y" * 60))  # non-ASCII is replaced, not fatal
+    assert m.text == "PLD: ?" + "y" * 44 and len(m.text) == mm.STATUSTEXT_MAX
+    assert mm.SEVERITY == {"critical": 2, "error": 3, "warning": 4, "notice": 5, "info": 6}

@@ -25,21 +25,46 @@ def _run(*args: str, timeout: float = 30) -> subprocess.CompletedProcess:
     return subprocess.run([*PAYLOAD, *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 
+def _offline_decision(cfg, frame):
+    """What the same model, backend and Perception decide on `frame` in-process (the oracle)."""
+    from payload.model.backends import open_backend
+    from payload.perception.pipeline import Perception
+
+    backend = open_backend(FIXTURE, "numpy", 1, "")
+    try:
+        p = Perception(load_metadata(FIXTURE), cfg.perception, backend.input)
+        return p.decide(backend.infer(p.preprocess(frame)), 0.0, frame.shape)
+    finally:
+        backend.close()
+
+
 def test_real_numpy_backend_end_to_end(fc):
-    """The real reader/executor in the worker, the real Perception: frames processed, MAVLink invariants."""
+    """The real reader/executor in the worker, the real Perception: the service decides what the same
+    model decides in-process on the same frame, and sends that landing pixel as LANDING_TARGET."""
+    import math
+
+    import geometry_oracle as oracle
+    import pytest
+    from svc_fakes import scene
+
     cam = SwitchableSource(fps=5)
     cfg = make_config(fc.port, mavlink__max_target_age_ms=5000, model__watchdog_s=10)
+    expected = _offline_decision(cfg, scene())
+    assert expected.square_safe and expected.landing_px is not None  # what this fixture makes of the scene
     with running(cfg, source=cam, recipes=[BackendSpec(str(FIXTURE), "numpy")],
-                 meta=load_metadata(FIXTURE)) as svc:
-        deadline = time.monotonic() + 12
-        while svc.health.processed < 2 and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert svc.health.processed >= 2
-        assert svc.health.backend == "numpy" and svc.health.verdict in ("safe", "unsafe")
-    # an untrained fixture decides whatever it decides; whatever it sent must be well-formed
-    for r in fc.of_type("LANDING_TARGET"):
+                 meta=load_metadata(FIXTURE)) as svc:  # fmt: skip
+        got = fc.wait_for("LANDING_TARGET", count=2, timeout=40)
+        assert svc.health.backend == "numpy" and svc.health.processed >= 2
+        assert svc.health.verdict == "safe"
+    assert len(got) >= 2
+    fx = 160.0 / math.tan(math.radians(30.0))  # HFOV 60 deg over 320 px
+    r_b = oracle.body_from_fixed_mount(oracle.mount_ray(*expected.landing_px, fx, fx, 160.0, 120.0),
+                                       (0.0, math.radians(-90), 0.0))  # fmt: skip
+    ax, ay = oracle.ardupilot_angles(r_b)
+    for r in got:
         assert r.raw[0] == 0xFD and r.msg.frame == 12 and r.msg.get_srcComponent() == 191
-    assert len(fc.of_type("HEARTBEAT")) >= 2
+        assert (r.msg.angle_x, r.msg.angle_y) == pytest.approx((ax, ay), abs=1e-6)  # float32 on the wire
+    assert len(fc.of_type("HEARTBEAT")) >= 1
 
 
 def test_sigterm_stops_payload_run_within_two_seconds(fc, tmp_path):

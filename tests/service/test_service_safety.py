@@ -219,3 +219,28 @@ def test_a_rangefinder_reading_flagged_invalid_is_not_a_height():
     assert tel.height_m(NOW, 1_000_000_000) is None
     tel.update(_distance_msg(1200, quality=0), NOW)  # 0 = unknown quality: accepted
     assert tel.height_m(NOW, 1_000_000_000) == pytest.approx(12.0)
+
+
+@pytest.mark.parametrize(("age_ns", "sent"), [(250_000_000, True), (250_000_001, False)])
+def test_a_target_is_sent_up_to_max_target_age_and_never_after(age_ns, sent):
+    """mavlink.max_target_age_ms (default 250) at its edge, on a controlled clock: a target exactly
+    250 ms old still goes out, one a nanosecond older is dropped and counted."""
+    now = 90_000_000_000
+    svc = Service(load_config(None, [("camera.hfov_deg", "60")]), recipes=["unused"], meta=META,
+                  clock_ns=lambda: now)  # fmt: skip
+    assert svc.cfg.mavlink.max_target_age_ms == 250.0  # the documented default
+    svc.link = _FakeLink()
+
+    async def scenario():
+        svc._targets = asyncio.Queue(maxsize=1)
+        svc.reboot.on_heartbeat(time.monotonic())
+        task = asyncio.create_task(svc._tx_task())
+        await svc._targets.put(Outgoing(0, now - age_ns, Target("angles", "BODY_FRD", 0.1, -0.1, 10.0)))
+        for _ in range(20):
+            await asyncio.sleep(0)
+        task.cancel()
+
+    asyncio.run(scenario())
+    assert len(svc.link.sent) == int(sent) and svc.stale_dropped == int(not sent)
+    if sent:
+        assert svc.link.sent[0].time_usec == (now - age_ns) // 1000
