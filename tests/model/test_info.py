@@ -108,6 +108,29 @@ def test_a_model_numpy_cannot_run_is_still_described(capsys, tmp_path):
     assert "[cpu] op 0   ADD v1  tensor 'a' is float32; the Edge TPU runs 8-bit tensors only" in out
 
 
+def _litert_macs(path: Path, per_op: bool = False):
+    """MACs per frame counted from LiteRT's interpreter (op list and tensor shapes), not our reader:
+    conv = output elements x KH x KW x Cin, transpose conv = input elements x KH x KW x Cout."""
+    from collections import Counter
+
+    from ai_edge_litert.interpreter import Interpreter
+
+    it = Interpreter(model_path=str(path))
+    shape = {t["index"]: tuple(int(d) for d in t["shape"]) for t in it.get_tensor_details()}
+    macs: Counter[str] = Counter()
+    for op in it._get_ops_details():
+        name, ins, outs = op["op_name"], op["inputs"], op["outputs"]
+        if name == "CONV_2D":
+            _, kh, kw, cin = shape[ins[1]]
+            macs[name] += int(np.prod(shape[outs[0]])) * kh * kw * cin
+        elif name == "TRANSPOSE_CONV":
+            cout, kh, kw, _ = shape[ins[1]]
+            macs[name] += int(np.prod(shape[ins[2]])) * kh * kw * cout
+        elif name in ("DEPTHWISE_CONV_2D", "FULLY_CONNECTED"):
+            raise AssertionError(f"{name}: not in the paper U-Net; count it here before relying on this")
+    return dict(macs) if per_op else sum(macs.values())
+
+
 def test_paper_unet(capsys):
     code, out, _ = run(capsys, "info", str(PAPER), "--json")
     assert code == 0
@@ -118,8 +141,10 @@ def test_paper_unet(capsys):
     assert {"CONV_2D", "TRANSPOSE_CONV", "PRELU", "MAX_POOL_2D", "CONCATENATION", "SOFTMAX",
             "QUANTIZE"} <= {k[0] for k in ops}  # fmt: skip
     assert d["macs"] == sum(o["macs"] for o in d["operators"])
-    # 2.91 GMAC for this fixture's layout (the paper quotes 3.6 GMAC for its own count)
-    assert 2.5e9 < d["macs"] < 4e9
+    # exactly the count from LiteRT's own view of the same file (2.91 GMAC for this fixture's layout;
+    # the paper quotes 3.6 GMAC for its own count)
+    assert d["macs"] == _litert_macs(PAPER)
+    assert {o["opcode"]: o["macs"] for o in d["operators"] if o["macs"]} == _litert_macs(PAPER, per_op=True)
     assert d["edgetpu"]["fits_cache"] and d["edgetpu"]["cut_index"] is not None
 
 

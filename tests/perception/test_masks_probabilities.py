@@ -68,10 +68,38 @@ def test_masks_partition_the_pixels(ps, pd, ts, td):
     unsafe = unsafe_mask(ps, pd, ts, td)
     assert np.array_equal(unsafe, ~safe)
     assert not np.any(safe & danger)  # never both
-    uncertain = ~safe & ~danger
-    # exactly the pixels neither confidently safe nor confidently dangerous are uncertain
-    assert np.array_equal(uncertain, (ps < ts) & (pd < td))
-    assert np.array_equal(safe, (ps >= ts) & (pd < td))
+
+
+@settings(max_examples=100, deadline=None)
+@given(probs, probs, theta, theta, st.floats(0, 0.5), st.floats(0, 0.5))
+def test_stricter_thresholds_never_add_safe_pixels(ps, pd, ts, td, more, less):
+    """Raising θs, or lowering θd (more pixels count as danger), can only shrink the safe mask."""
+    safe = safe_mask(ps, pd, ts, td)
+    assert not np.any(safe_mask(ps, pd, min(ts + more, 1.0), td) & ~safe)
+    assert not np.any(safe_mask(ps, pd, ts, max(td - less, 0.0)) & ~safe)
+
+
+# P(safe), P(danger), θs, θd -> (safe, danger): the spec's rule written out case by case
+CASES = [
+    (0.7, 0.2, 0.6, 0.5, True, False),  # confident safe
+    (0.6, 0.2, 0.6, 0.5, True, False),  # P(safe) = θs counts as safe
+    (0.59, 0.2, 0.6, 0.5, False, False),  # just below θs: uncertain
+    (0.7, 0.5, 0.6, 0.5, False, True),  # P(danger) = θd counts as danger, even with P(safe) >= θs
+    (0.7, 0.49, 0.6, 0.5, True, False),  # just below θd
+    (0.3, 0.7, 0.6, 0.5, False, True),  # confident danger
+    (0.55, 0.45, 0.6, 0.6, False, False),  # neither: the uncertain band (θs + θd > 1)
+    (1.0, 0.0, 1.0, 0.0, False, True),  # θd = 0: everything is danger
+    (0.0, 0.0, 0.0, 1.0, True, False),  # θs = 0, θd = 1: everything not certainly dangerous is safe
+]
+
+
+@pytest.mark.parametrize(("ps", "pd", "ts", "td", "is_safe", "is_danger"), CASES)
+def test_mask_truth_table(ps, pd, ts, td, is_safe, is_danger):
+    a, b = np.array([ps], np.float32), np.array([pd], np.float32)
+    ts, td = float(np.float32(ts)), float(np.float32(td))
+    assert bool(safe_mask(a, b, ts, td)[0]) == is_safe
+    assert bool(danger_mask(b, td)[0]) == is_danger
+    assert bool(unsafe_mask(a, b, ts, td)[0]) == (not is_safe)
 
 
 @settings(max_examples=100, deadline=None)

@@ -1,0 +1,52 @@
+"""The shipped model's decisions on the bundled sample flight, against the sample's per-frame truth.
+
+payload/data/sample.json records, per frame, the true safe fraction of the central square
+(`truth_square_px` source pixels); the truth verdict is the same majority rule the pipeline uses.
+The model runs with its own metadata and the default configuration (E1 + E2), as `payload replay`
+would. The thresholds below were measured on the model shipped when this test was written
+(models/landing_unet.tflite, trained on synthetic terrain): 94 of 100 frames agree, and 0 frames
+are called safe that are not. Re-measure them when the model changes (the emulator and LiteRT are
+bit-exact, so the numbers do not depend on the backend) and keep them no lower than measured.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+MIN_AGREEMENT = 0.90  # fraction of frames whose square verdict equals the truth (measured: 0.94)
+MAX_FALSE_SAFE = 0  # frames judged safe whose square is truly unsafe (measured: 0)
+
+
+@pytest.mark.slow
+def test_shipped_model_square_verdicts_agree_with_the_sample_truth():
+    from payload import paths
+    from payload.config import PerceptionConfig
+    from payload.model.backends import open_backend
+    from payload.model.metadata import load_metadata
+    from payload.perception.pipeline import Perception
+    from payload.perception.verdict import square_is_safe
+    from payload.perception.video import VideoReader
+
+    truth = json.loads(paths.sample_video().with_suffix(".json").read_text())
+    want = [square_is_safe(f) for f in truth["central_square_safe_fraction"]]
+    assert 0 < sum(want) < len(want)  # the flight has both: a verdict-blind model cannot pass
+
+    model = paths.default_model()
+    backend = open_backend(model, "auto", 2, "")
+    try:
+        cfg = PerceptionConfig(square=float(truth["truth_square_px"]))
+        perception = Perception(load_metadata(model), cfg, backend.input)
+        got = []
+        with VideoReader(paths.sample_video()) as reader:
+            for _, t, frame in reader.frames():
+                d = perception.decide(backend.infer(perception.preprocess(frame)), t, frame.shape)
+                got.append(d.square_safe)
+    finally:
+        backend.close()
+    assert len(got) == len(want) == truth["frames"]
+    agreement = sum(g == w for g, w in zip(got, want, strict=True)) / len(want)
+    false_safe = [i for i, (g, w) in enumerate(zip(got, want, strict=True)) if g and not w]
+    assert agreement >= MIN_AGREEMENT, f"agreement {agreement:.2f}"
+    assert len(false_safe) <= MAX_FALSE_SAFE, f"frames judged safe but unsafe: {false_safe}"
