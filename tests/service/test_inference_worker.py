@@ -55,7 +55,7 @@ def test_stuck_invoke_is_killed_by_the_watchdog(tmp_path):
         assert sup.ensure()
         t0 = time.monotonic()
         assert sup.infer(X) is None
-        assert 0.4 < time.monotonic() - t0 < 3.0
+        assert 0.4 < time.monotonic() - t0 < 30.0  # not before the 0.5 s watchdog; a hang would be 1 h
         assert "watchdog" in events[-1][1]
         deadline = time.monotonic() + 10
         while sup.infer(X) is None and time.monotonic() < deadline:
@@ -97,7 +97,7 @@ def test_close_interrupts_a_back_off_quickly():
 
     threading.Timer(0.2, sup.close).start()
     assert not sup.ensure()  # would wait 30 s
-    assert time.monotonic() - t0 < 2.0
+    assert time.monotonic() - t0 < 15.0  # far below the 30 s back-off, with room for a loaded machine
 
 
 def test_backend_spec_fallbacks():

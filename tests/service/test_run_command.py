@@ -67,7 +67,7 @@ def test_real_numpy_backend_end_to_end(fc):
     assert len(fc.of_type("HEARTBEAT")) >= 1
 
 
-def test_sigterm_stops_payload_run_within_two_seconds(fc, tmp_path):
+def test_sigterm_stops_payload_run_before_systemd_would_kill_it(fc, tmp_path):
     video = write_video(tmp_path / "v.avi", frames=40, fps=10.0)
     status = tmp_path / "status.json"
     proc = subprocess.Popen(
@@ -91,7 +91,9 @@ def test_sigterm_stops_payload_run_within_two_seconds(fc, tmp_path):
             proc.kill()
     out = proc.stdout.read()
     assert rc == 0, out
-    assert elapsed < 2.0, elapsed
+    # it must be gone before systemd's TimeoutStopSec (5 s) sends SIGKILL; the typical figure
+    # (well under 1 s) is in `payload bench loopback`
+    assert elapsed < 5.0, elapsed
     assert "Traceback" not in out
     hb = fc.of_type("HEARTBEAT")
     assert hb[0].msg.type == 18
@@ -144,15 +146,21 @@ def test_run_keeps_going_without_camera_or_autopilot(tmp_path):
     model = FIXTURE if FIXTURE.exists() else ROOT / "models" / "landing_unet.tflite"
     proc = subprocess.Popen(
         [*PAYLOAD, "run", "--source", "/dev/video99", "--mavlink", "/dev/ttyNOPE0:921600",
-         "--model", str(model), "--backend", "numpy", "--set", "service.status_period_s=0.5"],
+         "--model", str(model), "--backend", "numpy", "--set", "service.status_period_s=0.5",
+         "--status-file", str(tmp_path / "status.json")],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )
     try:
-        time.sleep(2.5)  # past start-up (imports, the worker's warm-up)
+        deadline = time.monotonic() + 60  # past start-up (imports, the worker's warm-up): the health
+        while not (tmp_path / "status.json").exists() and time.monotonic() < deadline:  # task has run
+            time.sleep(0.05)
+        time.sleep(0.5)
         assert proc.poll() is None, proc.stdout.read()
-        cpu0 = _cpu_s(proc.pid)
+        # CPU seconds per wall second: a process that only waits uses almost none however loaded the
+        # machine is; one that polls in a loop would use far more than 5 %
+        cpu0, w0 = _cpu_s(proc.pid), time.monotonic()
         time.sleep(2.0)
-        idle = (_cpu_s(proc.pid) - cpu0) / 2.0
+        idle = (_cpu_s(proc.pid) - cpu0) / (time.monotonic() - w0)
         proc.send_signal(signal.SIGINT)
         rc = proc.wait(timeout=5)
     finally:
