@@ -254,3 +254,73 @@ def test_local_ned_position_must_match_the_exposure(offset, ok):
     assert (tgt is not None) == ok
     if not ok:
         assert why == "LOCAL_NED needs attitude, local position and a height"
+
+
+# --- the whole Target, and the refusals by their reason --------------------------------------------
+
+
+def _body_ray_down():
+    return oracle.body_from_fixed_mount(R_M, (0.0, math.radians(-90), 0.0))
+
+
+def test_every_target_form_carries_distance_and_body_ray():
+    pos = (5.0, -3.0, -HEIGHT)
+    tel = telemetry(vehicle=(0.0, 0.0, 0.3), position=pos)
+    r_b = _body_ray_down()
+    slant = HEIGHT * np.linalg.norm(r_b) / r_b[2]
+    for mode in ("off", "tangents", "local_ned"):
+        tgt, why = solve(PIXEL, tel, link=MavlinkConfig(px4_mode=mode))
+        assert why == ""
+        assert tgt.distance == pytest.approx(slant, rel=1e-9)
+        assert tgt.ray_body == pytest.approx(tuple(r_b), abs=1e-12)
+        if mode == "local_ned":
+            assert (tgt.angle_x, tgt.angle_y) == pytest.approx(oracle.ardupilot_angles(r_b), abs=EXACT)
+        else:
+            assert tgt.position is None
+
+
+def test_ignoring_the_gimbal_uses_the_fixed_mount():
+    cam = CameraConfig(hfov_deg=HFOV, use_gimbal_attitude=False)
+    tel = telemetry(vehicle=VEHICLE, gimbal=GIMBALS[4], earth=True)
+    tgt, _ = solve(PIXEL, tel, cam)
+    assert_angles(tgt, _body_ray_down())
+
+
+def test_a_gimbal_that_reported_once_is_never_replaced_by_the_fixed_mount():
+    tel = telemetry(vehicle=VEHICLE, gimbal=GIMBALS[3])
+    tel.clear()  # an autopilot reboot drops the gimbal sample; `gimbal_seen` stays
+    tel.update(attitude_msg(*VEHICLE), CAPTURE)
+    tgt, why = solve(PIXEL, tel)
+    assert tgt is None and why == "gimbal attitude is stale"
+
+
+def test_earth_referenced_gimbal_yaw_needs_the_vehicle_attitude():
+    tel = telemetry(vehicle=None, gimbal=GIMBALS[3], earth=True)
+    tgt, why = solve(PIXEL, tel, link=MavlinkConfig(frame="LOCAL_FRD"))
+    assert tgt is None and why == "gimbal yaw is earth-referenced but no vehicle attitude"
+
+
+def test_a_ray_above_the_frame_is_refused_by_name():
+    cam = CameraConfig(hfov_deg=HFOV, mount_pitch_deg=0.0)  # looking forward
+    tgt, why = solve((160.0, 10.0), telemetry(vehicle=(0.0, 0.0, 0.0)), cam)
+    assert tgt is None and why == "landing ray does not point below the vehicle"
+
+
+def test_below_the_body_but_above_the_horizon_has_no_distance():
+    """A nose-down vehicle with a forward-tilted camera: the ray is below the body's xy-plane (a valid
+    BODY_FRD target) but above the horizon, so it never meets the ground: distance 0 (unknown)."""
+    cam = CameraConfig(hfov_deg=HFOV, mount_pitch_deg=-20.0)
+    vehicle = (0.0, math.radians(40), 0.0)  # nose up 40 deg: the camera looks 20 deg above the horizon
+    tgt, why = solve((160.0, 120.0), telemetry(vehicle=vehicle), cam)
+    r_b = oracle.body_from_fixed_mount(oracle.mount_ray(160, 120, FX, FX, CX, CY), (0, math.radians(-20), 0))
+    assert oracle.attitude(*vehicle).apply(r_b)[2] < 0 < r_b[2]  # the situation described
+    assert why == "" and tgt.distance == 0.0
+
+
+def test_local_ned_needs_a_height():
+    tel = telemetry(vehicle=VEHICLE, height=None, position=(5.0, -3.0, -HEIGHT))
+    tgt, why = solve(PIXEL, tel, link=MavlinkConfig(px4_mode="local_ned"))
+    assert tgt is None and why == "LOCAL_NED needs attitude, local position and a height"
+    low = telemetry(vehicle=(0.0, 0.0, 0.0), height=0.5, position=(1.0, 2.0, -0.5))
+    tgt, why = solve(PIXEL, low, link=MavlinkConfig(px4_mode="local_ned"))
+    assert why == "" and 0.5 < tgt.distance < 1.0 and tgt.position[2] == pytest.approx(0.0, abs=1e-9)
