@@ -1,0 +1,83 @@
+"""Deterministic edge grids for the fixed-point primitives (the hypothesis tests in
+test_kernels_quant.py sample these cases too rarely to be a reliable guard: mutation testing
+showed rounding changes at a right shift of 1 slipping through)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_kernels_quant import ref_mbqm, ref_rdbpot, ref_srdhm
+
+from payload.model.kernels.quant import INT32_MAX, INT32_MIN, mbqm, mbqm_fast, rdbpot, srdhm, wrap32
+
+EDGE = [0, 1, -1, 2, -2, 3, -3, 5, -5, 7, -7, 2**15 + 1, -(2**15) - 1, 2**30, -(2**30), 2**30 + 3,
+        INT32_MAX, INT32_MIN, INT32_MAX - 1, INT32_MIN + 1]  # fmt: skip
+RNG = np.random.default_rng(1234)
+VALUES = EDGE + RNG.integers(INT32_MIN, INT32_MAX, 120, endpoint=True).tolist()
+MULTS = [2**30, 2**30 + 1, 1518500250, INT32_MAX]
+
+
+def _grid():
+    """Every (x, M, shift) for shifts -31..8 in ONE call, so right shifts 0, 1 and more coexist."""
+    xs, ms, ss = [], [], []
+    for s in range(-31, 9):
+        for m in MULTS:
+            xs += VALUES
+            ms += [m] * len(VALUES)
+            ss += [s] * len(VALUES)
+    return np.array(xs, np.int64), np.array(ms, np.int64), np.array(ss, np.int64)
+
+
+def test_mbqm_and_fast_path_on_the_whole_grid():
+    x, m, s = _grid()
+    expected = [ref_mbqm(int(a), int(b), int(c)) for a, b, c in zip(x, m, s, strict=True)]
+    assert mbqm(x, m, s).tolist() == expected
+    assert mbqm_fast(x, m, s).tolist() == expected
+
+
+@pytest.mark.parametrize("shift", [0, -1, -2, 3])
+def test_mbqm_fast_per_shift_alone(shift):
+    x = np.array(VALUES, np.int64)
+    s = np.full(x.shape, shift)
+    for m in MULTS:
+        assert mbqm_fast(x, np.full(x.shape, m), s).tolist() == [ref_mbqm(int(v), m, shift) for v in VALUES]
+
+
+def test_mbqm_fast_leaves_its_argument_alone():
+    x = np.array(VALUES, np.int64)
+    before = x.copy()
+    mbqm_fast(x, np.full(x.shape, MULTS[1]), np.full(x.shape, -3))
+    assert np.array_equal(x, before)
+
+
+def test_int32_inputs_are_widened_before_multiplying():
+    """int32 arrays (accumulators straight from a GEMM) must not overflow in a*b or x << s."""
+    x32 = np.array(VALUES, np.int32)
+    m32 = np.full(x32.shape, MULTS[2], np.int32)
+    assert srdhm(x32, m32).tolist() == [ref_srdhm(int(v), MULTS[2]) for v in VALUES]
+    assert mbqm(x32, m32, np.full(x32.shape, 2, np.int32)).tolist() == [ref_mbqm(int(v), MULTS[2], 2)
+                                                                        for v in VALUES]  # fmt: skip
+    assert mbqm_fast(x32, m32, np.full(x32.shape, -4, np.int32)).tolist() == [
+        ref_mbqm(int(v), MULTS[2], -4) for v in VALUES
+    ]
+    e32 = np.full(x32.shape, 5, np.int32)
+    assert rdbpot(x32, e32).tolist() == [ref_rdbpot(int(v), 5) for v in VALUES]
+    assert wrap32(x32).tolist() == VALUES  # int32 in: unchanged, no overflow on the way
+
+
+def test_wrap32_edges():
+    big = np.array([INT32_MAX + 1, INT32_MIN - 1, 2**32, -(2**32), 2**40 + 5, INT32_MAX, INT32_MIN])
+    assert wrap32(big).tolist() == [INT32_MIN, INT32_MAX, 0, 0, 5, INT32_MAX, INT32_MIN]
+
+
+def test_srdhm_saturation_in_a_mixed_array():
+    a = np.array([INT32_MIN, 5, INT32_MIN, -7])
+    b = np.array([INT32_MIN, 1 << 30, 3, INT32_MIN])
+    assert srdhm(a, b).tolist() == [ref_srdhm(int(p), int(q)) for p, q in zip(a, b, strict=True)]
+    assert srdhm(a, b)[0] == INT32_MAX
+
+
+def test_rdbpot_ties_on_both_sides_of_zero():
+    x = np.array([-1, 0, 1, -2, 2, -3, 3, -4, 4, -5, 5, -6, 6])
+    for e in (0, 1, 2, 31):
+        assert rdbpot(x, e).tolist() == [ref_rdbpot(int(v), e) for v in x]
