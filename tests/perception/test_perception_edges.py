@@ -4,6 +4,7 @@ boundary values of thresholds, kernel and history sizes, square sides, dtypes an
 from __future__ import annotations
 
 import dataclasses
+import re
 import time
 
 import numpy as np
@@ -177,3 +178,57 @@ def test_timings_are_milliseconds_within_the_call():
     assert d.timings_ms["preprocess"] == 0.0  # nothing preprocessed yet
     stages = [d.timings_ms[k] for k in ("postprocess", "e1", "e2", "verdict", "landing")]
     assert all(0.0 <= v <= wall_ms for v in stages) and sum(stages) <= wall_ms
+
+
+@pytest.mark.parametrize(
+    ("frame", "shown"),
+    [([[1, 2], [3, 4]], "list"), (np.zeros((1, 4, 4, 3), np.uint8), "(1, 4, 4, 3)"), (np.zeros(5), "(5,)")],
+)
+def test_preprocess_refuses_what_is_not_an_image_by_name(frame, shown):
+    from payload.errors import InputError
+
+    p = Perception(META, PerceptionConfig(), SPEC)
+    with pytest.raises(
+        InputError, match=rf"frame must be an HxW or HxWxC image array, got {re.escape(shown)}$"
+    ):
+        p.preprocess(frame)
+
+
+def test_preprocess_takes_gray_frames_and_times_itself():
+    p = Perception(META, PerceptionConfig(), SPEC)
+    t0 = time.perf_counter()
+    x = p.preprocess(np.full((48, 64), 200, np.uint8))
+    wall_ms = (time.perf_counter() - t0) * 1e3
+    assert x.shape == SPEC.shape and np.all(x == 200)
+    assert 0.0 < p.last_preprocess_ms <= wall_ms
+
+
+def _result(p_safe):
+    probs = np.stack([1 - p_safe, p_safe], axis=-1).astype(np.float32)
+    return InferenceResult({"probs": probs[None]}, probs, 0.0)
+
+
+def test_decision_reports_its_inputs_and_counts_frames():
+    p = Perception(META, PerceptionConfig(e1=False, e2=False), SPEC)
+    plane = np.full((SIZE, SIZE), 0.9, np.float32)
+    plane[:, :8] = 0.1  # a quarter unsafe; the central square (8 of 32) is untouched
+    p.preprocess(np.zeros((SIZE, SIZE), np.uint8))
+    ds = [p.decide(_result(plane), i, (SIZE, SIZE)) for i in range(3)]
+    assert [d.index for d in ds] == [0, 1, 2]
+    assert ds[0].timings_ms["preprocess"] == p.last_preprocess_ms
+    assert p.decide(_result(plane), 3, (SIZE, SIZE), preprocess_ms=12.5).timings_ms["preprocess"] == 12.5
+    assert ds[0].safe_fraction == 1.0
+    assert np.array_equal(ds[0].p_safe, plane) and np.array_equal(ds[0].p_danger, 1 - plane)
+    left_half_unsafe = np.where(np.arange(SIZE) < 16, 0.1, 0.9).astype(np.float32)[None, :].repeat(SIZE, 0)
+    half = p.decide(_result(left_half_unsafe), 4, (SIZE, SIZE))
+    assert half.safe_fraction == 0.5 and not half.square_safe  # a tie is unsafe
+
+
+def test_zero_clearance_accepts_a_lone_safe_pixel_even_when_upsampling():
+    """min_clearance_px = 0: a single safe mask pixel is a landing pixel, also when the source frame is
+    smaller than the mask (each source pixel spans two mask pixels)."""
+    plane = np.full((SIZE, SIZE), 0.1, np.float32)
+    plane[10, 20] = 0.9
+    p = Perception(META, PerceptionConfig(e1=False, e2=False, min_clearance_px=0.0, hysteresis_px=0.0), SPEC)
+    d = p.decide(_result(plane), 0.0, (16, 16))
+    assert d.landing_px is not None
