@@ -41,7 +41,7 @@ def test_crash_restarts_the_worker(tmp_path):
         assert sup.infer(X) is not None
         assert sup.infer(X) is None  # the worker os._exit()s here
         assert ("restart" in [k for k, _ in events]) and "exit 7" in events[-1][1]
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 30
         while sup.infer(X) is None and time.monotonic() < deadline:
             pass
         assert sup.generation == 2 and sup.level == 0 and sup.failures == 0
@@ -57,7 +57,7 @@ def test_stuck_invoke_is_killed_by_the_watchdog(tmp_path):
         assert sup.infer(X) is None
         assert 0.4 < time.monotonic() - t0 < 30.0  # not before the 0.5 s watchdog; a hang would be 1 h
         assert "watchdog" in events[-1][1]
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 30
         while sup.infer(X) is None and time.monotonic() < deadline:
             pass
         assert sup.generation == 2

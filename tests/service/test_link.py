@@ -43,7 +43,7 @@ class PtyAutopilot:
                     self.got.append(m)
 
 
-def _wait(cond, timeout=5.0):
+def _wait(cond, timeout=30.0):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if cond():

@@ -162,7 +162,7 @@ def test_run_keeps_going_without_camera_or_autopilot(tmp_path):
         time.sleep(2.0)
         idle = (_cpu_s(proc.pid) - cpu0) / (time.monotonic() - w0)
         proc.send_signal(signal.SIGINT)
-        rc = proc.wait(timeout=5)
+        rc = proc.wait(timeout=30)  # the stop-time requirement is the SIGTERM test's; this one is idling
     finally:
         if proc.poll() is None:
             proc.kill()

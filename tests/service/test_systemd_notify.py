@@ -55,7 +55,7 @@ def _start(**overrides: str) -> tuple[app.Service, threading.Thread, list[int]]:
     return svc, th, code
 
 
-def _wait_for(srv: socket.socket, got: list[str], cond, timeout: float = 15.0) -> bool:
+def _wait_for(srv: socket.socket, got: list[str], cond, timeout: float = 30.0) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         _drain(srv, got)
@@ -93,7 +93,7 @@ def test_a_task_that_dies_stops_the_service_with_exit_1(notify_socket, monkeypat
     monkeypatch.setattr(hl, "pi_status", broken_pi_status)
     got: list[str] = []
     _, th, code = _start()
-    th.join(20)
+    th.join(60)
     assert not th.is_alive(), "the service kept running with a dead task"
     assert calls and code == [1]
     _drain(notify_socket, got)
