@@ -229,11 +229,11 @@ def test_a_target_is_sent_up_to_max_target_age_and_never_after(age_ns, sent):
     svc = Service(load_config(None, [("camera.hfov_deg", "60")]), recipes=["unused"], meta=META,
                   clock_ns=lambda: now)  # fmt: skip
     assert svc.cfg.mavlink.max_target_age_ms == 250.0  # the documented default
-    svc.link = _FakeLink()
+    svc.session.link = _FakeLink()
 
     async def scenario():
         svc._targets = asyncio.Queue(maxsize=1)
-        svc.reboot.on_heartbeat(time.monotonic())
+        svc.session.reboot.on_heartbeat(time.monotonic())
         task = asyncio.create_task(svc._tx_task())
         await svc._targets.put(Outgoing(0, now - age_ns, Target("angles", "BODY_FRD", 0.1, -0.1, 10.0)))
         for _ in range(20):
@@ -241,6 +241,6 @@ def test_a_target_is_sent_up_to_max_target_age_and_never_after(age_ns, sent):
         task.cancel()
 
     asyncio.run(scenario())
-    assert len(svc.link.sent) == int(sent) and svc.stale_dropped == int(not sent)
+    assert len(svc.session.link.sent) == int(sent) and svc.stale_dropped == int(not sent)
     if sent:
-        assert svc.link.sent[0].time_usec == (now - age_ns) // 1000
+        assert svc.session.link.sent[0].time_usec == (now - age_ns) // 1000

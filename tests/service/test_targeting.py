@@ -15,7 +15,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from payload.config import CameraConfig, MavlinkConfig
+from payload.config import CameraConfig, LimitsConfig, MavlinkConfig
 from payload.mavlink.telemetry import Telemetry
 from payload.service.targeting import ATTITUDE_MATCH_NS, TELEMETRY_MAX_AGE_NS, intrinsics_for, solve_target
 
@@ -26,6 +26,10 @@ CAPTURE = 50_000_000_000
 HEIGHT = 12.0
 YAW_IN_VEHICLE_FRAME, YAW_IN_EARTH_FRAME = 64, 128
 EXACT = 1e-9
+# the geometry tests look at the geometry, not at the plausibility bounds ([limits], tested in
+# test_service_bounds.py): rays far off nadir and steep tilts are allowed here
+WIDE = LimitsConfig(max_tilt_deg=89.0, max_off_nadir_deg=179.0, max_off_axis_deg=89.0, max_distance_m=1e9)
+GIMBAL_MATCH_NS = int(LimitsConfig().gimbal_match_ms * 1e6)
 
 
 def attitude_msg(roll, pitch, yaw):
@@ -59,9 +63,10 @@ def telemetry(vehicle=None, gimbal=None, earth=False, height=HEIGHT, position=No
     return t
 
 
-def solve(pixel, tel, cam=None, link=None, capture=CAPTURE, now=CAPTURE):
+def solve(pixel, tel, cam=None, link=None, capture=CAPTURE, now=CAPTURE, limits=None):
     cam = cam or CameraConfig(hfov_deg=HFOV)
-    return solve_target(pixel, intrinsics_for(cam, W, H), cam, link or MavlinkConfig(), tel, capture, now)
+    intr = intrinsics_for(cam, W, H)
+    return solve_target(pixel, intr, cam, link or MavlinkConfig(), tel, capture, now, limits)
 
 
 def assert_angles(tgt, ray):
@@ -188,7 +193,7 @@ def test_any_gimbal_pose_matches_the_oracle(
     ray = oracle.local_frd_from_earth(r_n, vehicle[2]) if local else oracle.body_from_earth(r_n, vehicle)
     assume(abs(ray[2]) > 1e-3 * np.linalg.norm(ray))  # clear of the horizon either way
     tel = telemetry(vehicle=vehicle, gimbal=gimbal, earth=earth)
-    tgt, why = solve((u, v), tel, link=MavlinkConfig(frame="LOCAL_FRD" if local else "BODY_FRD"))
+    tgt, why = solve((u, v), tel, link=MavlinkConfig(frame="LOCAL_FRD" if local else "BODY_FRD"), limits=WIDE)
     if ray[2] < 0:
         assert tgt is None and "below" in why
     else:
@@ -216,14 +221,24 @@ def test_the_attitude_match_window_is_200_ms():
     assert ATTITUDE_MATCH_NS == 200_000_000  # the docs and the spec name this number
 
 
-def test_gimbal_attitude_age_limit():
+@pytest.mark.parametrize("sign", [-1, 1])
+def test_gimbal_pose_must_match_the_exposure(sign):
+    """The gimbal sample nearest the exposure, within limits.gimbal_match_ms (100 ms) either side."""
     gimbal = GIMBALS[3]
-    tel = telemetry(vehicle=VEHICLE, gimbal=gimbal, rx=CAPTURE)
-    inside, why = solve(PIXEL, tel, now=CAPTURE + TELEMETRY_MAX_AGE_NS)
+    expected = oracle.body_from_earth(oracle.earth_ray(R_M, gimbal, VEHICLE[2], False), VEHICLE)
+    tel = telemetry(vehicle=VEHICLE, rx=CAPTURE)
+    tel.update(gimbal_msg(*gimbal, False), CAPTURE + sign * GIMBAL_MATCH_NS)
+    inside, why = solve(PIXEL, tel, now=CAPTURE + GIMBAL_MATCH_NS)
     assert why == ""
-    assert_angles(inside, oracle.body_from_earth(oracle.earth_ray(R_M, gimbal, VEHICLE[2], False), VEHICLE))
-    tgt, why = solve(PIXEL, tel, now=CAPTURE + TELEMETRY_MAX_AGE_NS + 1)
+    assert_angles(inside, expected)
+    late = telemetry(vehicle=VEHICLE, rx=CAPTURE)
+    late.update(gimbal_msg(*gimbal, False), CAPTURE + sign * (GIMBAL_MATCH_NS + 1))
+    tgt, why = solve(PIXEL, late, now=CAPTURE + GIMBAL_MATCH_NS + 1)
     assert tgt is None and why == "gimbal attitude is stale"  # never fall back to the fixed mount
+
+
+def test_the_gimbal_match_window_is_100_ms():
+    assert LimitsConfig().gimbal_match_ms == 100.0
 
 
 def test_height_age_limit_rangefinder_then_relative_altitude():
@@ -311,7 +326,7 @@ def test_below_the_body_but_above_the_horizon_has_no_distance():
     BODY_FRD target) but above the horizon, so it never meets the ground: distance 0 (unknown)."""
     cam = CameraConfig(hfov_deg=HFOV, mount_pitch_deg=-20.0)
     vehicle = (0.0, math.radians(40), 0.0)  # nose up 40 deg: the camera looks 20 deg above the horizon
-    tgt, why = solve((160.0, 120.0), telemetry(vehicle=vehicle), cam)
+    tgt, why = solve((160.0, 120.0), telemetry(vehicle=vehicle), cam, limits=WIDE)
     r_b = oracle.body_from_fixed_mount(oracle.mount_ray(160, 120, FX, FX, CX, CY), (0, math.radians(-20), 0))
     assert oracle.attitude(*vehicle).apply(r_b)[2] < 0 < r_b[2]  # the situation described
     assert why == "" and tgt.distance == 0.0
