@@ -62,7 +62,9 @@ def test_landing_target_stream_from_a_video(fc, tmp_path):
         assert m.frame == 12 and m.position_valid == 0  # BODY_FRD, angle form
         assert abs(m.angle_x - ax) < TOL and abs(m.angle_y - ay) < TOL
         assert m.angle_x > 0 and m.angle_y < 0  # right of and above the image centre
-        assert m.distance == pytest.approx(12.0 / math.cos(math.hypot(m.angle_x, m.angle_y)), rel=0.02)
+        if m.distance:  # 0 = unknown: the fake autopilot's rangefinder went stale (a starved thread)
+            assert m.distance == pytest.approx(12.0 / math.cos(math.hypot(m.angle_x, m.angle_y)), rel=0.02)
+    assert any(r.msg.distance > 0 for r in lts)  # the height is used when it is fresh
     # time_usec is the frame's capture time on the companion's monotonic clock (the same process clock
     # as the simulated FC's arrival stamps here): never from the future, and advancing in whole frame
     # periods. (The 250 ms age limit at sending is tested on a controlled clock in test_service_safety;
