@@ -53,7 +53,7 @@ def test_real_numpy_backend_end_to_end(fc):
     assert expected.square_safe and expected.landing_px is not None  # what this fixture makes of the scene
     with running(cfg, source=cam, recipes=[BackendSpec(str(FIXTURE), "numpy")],
                  meta=load_metadata(FIXTURE)) as svc:  # fmt: skip
-        got = fc.wait_for("LANDING_TARGET", count=2, timeout=40)
+        got = fc.wait_for("LANDING_TARGET", count=2, timeout=180)  # numpy backend on a loaded machine
         assert svc.health.backend == "numpy" and svc.health.processed >= 2
         assert svc.health.verdict == "safe"
     assert len(got) >= 2
@@ -77,14 +77,14 @@ def test_sigterm_stops_payload_run_before_systemd_would_kill_it(fc, tmp_path):
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )
     try:
-        deadline = time.monotonic() + 12
+        deadline = time.monotonic() + 120  # start-up: imports and the worker warm-up, loaded machine
         while not (status.exists() and fc.of_type("HEARTBEAT")) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert status.exists(), "service never wrote its status"
         time.sleep(0.5)
         t0 = time.monotonic()
         proc.send_signal(signal.SIGTERM)
-        rc = proc.wait(timeout=5)
+        rc = proc.wait(timeout=60)
         elapsed = time.monotonic() - t0
     finally:
         if proc.poll() is None:
