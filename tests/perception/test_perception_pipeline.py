@@ -62,7 +62,11 @@ def test_post_processing_figure_raw_e1_e2_and_both():
     assert pred["e1"] < pred["raw"] and pred["e1"] > 0.0  # E1 alone lowers the prediction
     assert pred["e2"] < pred["raw"] and pred["e2"] > 0.0  # E2 alone lowers the prediction
     assert pred["e1e2"] == 0.0  # together they reject the site in every frame
-    assert pred == {"raw": 1.0, "e1": 0.5, "e2": pytest.approx(pred["e2"]), "e1e2": 0.0}
+    # E2 (5 frames): a pixel is unsafe if unsafe in any frame of the window; two hazard frames
+    # (35 % each, independent) leave 1 - 0.65**2 = 58 % of the square unsafe, one leaves 35 %.
+    # Hazards come in frames 0,1 of every 4, so every window from frame 1 on holds two of them:
+    # only frame 0 is judged safe, 1 of 20.
+    assert pred == {"raw": 1.0, "e1": 0.5, "e2": 1 / 20, "e1e2": 0.0}
 
 
 def test_decision_fields_and_source_coordinates():
@@ -182,3 +186,16 @@ def test_output_smaller_than_input_maps_back_correctly():
     assert (d.geometry.model_w, d.geometry.crop_w) == (64, 1080)
     u, _ = d.landing_px
     assert 420 + 1080 * 40 / 64 < u < 1500  # inside the safe right part of the crop
+
+
+@pytest.mark.parametrize(("hazards", "rejected"), [(22, False), (23, True)])
+def test_default_e1_rejects_a_pixel_when_more_than_a_tenth_of_its_box_is_unsafe(hazards, rejected):
+    """The paper's E1 with the shipped defaults (15 x 15 box from the metadata, threshold 0.1):
+    22 unsafe pixels of 225 leave the centre safe, 23 (> 22.5) reject it."""
+    p = Perception(META, PerceptionConfig(theta_safe=0.5, theta_danger=0.5, e2=False), SPEC)
+    f = np.full((SIZE, SIZE), 0.9, np.float32)
+    ring = [(57, x) for x in range(57, 72)] + [(71, x) for x in range(57, 72)]  # top and bottom rows
+    for y, x in ring[:hazards]:
+        f[y, x] = 0.1
+    unsafe = p.decide(result_from_p_safe(f), 0.0, (SIZE, SIZE)).unsafe_mask
+    assert bool(unsafe[64, 64]) == rejected
