@@ -37,9 +37,9 @@ def _cpu_s(pid: int) -> float:
 
 def one_loop(seconds: float) -> dict[str, float]:
     """Rate, arrival age, heartbeat gap and unsafe->silent time of one service run."""
-    from fake_fc import SimAutopilot
-    from svc_fakes import SwitchableSource, free_udp_port
-    from svc_harness import make_config, running
+    from tests.fakes.autopilot import SimAutopilot
+    from tests.fakes.service import SwitchableSource, free_udp_port
+    from tests.service.svc_harness import make_config, running
 
     with SimAutopilot(free_udp_port()) as fc:
         cam = SwitchableSource(fps=20)
@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=3.0, help="sending time per repeat (default 3)")
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
-    sys.path.insert(0, str(ROOT / "tests" / "service"))
+    sys.path.insert(0, str(ROOT))  # the test fakes: tests.fakes.*
     rows = [{**one_loop(args.seconds), **one_process()} for _ in range(args.repeats)]
     print(
         f"service loopback, 20 fps camera, fake backend; {args.repeats} repeats of {args.seconds:g} s "

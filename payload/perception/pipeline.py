@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from payload.config import FrameGateConfig, PerceptionConfig, check_threshold, validate_perception
-from payload.errors import InputError
+from payload.errors import InputError, ModelError
 from payload.model.backend import InferenceResult, TensorSpec
 from payload.model.metadata import ModelMetadata
 from payload.perception import landing, masks, preprocess, probabilities, verdict

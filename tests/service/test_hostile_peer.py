@@ -13,12 +13,12 @@ import threading
 import time
 
 import numpy as np
-from svc_harness import make_config, running
 
 from payload.config import LimitsConfig
 from tests.fakes.autopilot import mav
 from tests.fakes.service import SwitchableSource
 from tests.fakes.video import scene
+from tests.service.svc_harness import make_config, running
 
 LIM = LimitsConfig()
 

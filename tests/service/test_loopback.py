@@ -3,7 +3,7 @@
 The scene is dark (unsafe) except one bright box; the fake backend calls bright pixels safe, so the
 landing pixel is the box centre, (230, 75) in a 320x240 frame with HFOV 60 deg (fx = 277.1 px).
 Angle tolerance 1.5 deg (about 7 px: the pixel is chosen on a 64x64 mask, 3.75 source px per cell).
-Expected angles come from `geometry_oracle` (closed-form pinhole + scipy rotations), never from the
+Expected angles come from `tests.oracles.geometry` (closed-form pinhole + scipy rotations), never from the
 product's own geometry. No assertion here is a wall-clock rate or latency (those are in
 benchmarks/service.py): a loaded machine may slow the loop down, never make it wrong.
 """
@@ -13,15 +13,15 @@ from __future__ import annotations
 import math
 import time
 
-import geometry_oracle as oracle
 import numpy as np
 import pytest
-from svc_harness import make_config, running
 
 from payload.mavlink.messages import TELEMETRY_MESSAGES
 from tests.fakes.service import FakeRecipe, SwitchableSource
 from tests.fakes.video import SAFE_BOX
 from tests.fakes.video import write_static_video as write_video
+from tests.oracles import geometry as oracle
+from tests.service.svc_harness import make_config, running
 
 TOL = math.radians(1.5)
 HEARTBEAT_TIMEOUT_S = 3.0  # a peer silent this long is gone (app.HEARTBEAT_TIMEOUT_S, RebootDetector)

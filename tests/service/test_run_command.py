@@ -10,12 +10,11 @@ import time
 import tomllib
 from pathlib import Path
 
-from svc_harness import make_config, running
-
 from payload.model.metadata import load_metadata
 from payload.service.inference import BackendSpec
 from tests.fakes.service import SwitchableSource
 from tests.fakes.video import write_static_video as write_video
+from tests.service.svc_harness import make_config, running
 
 ROOT = Path(__file__).resolve().parents[2]
 FIXTURE = ROOT / "tests" / "fixtures" / "models" / "unet_3stage.tflite"
@@ -44,9 +43,10 @@ def test_real_numpy_backend_end_to_end(fc):
     model decides in-process on the same frame, and sends that landing pixel as LANDING_TARGET."""
     import math
 
-    import geometry_oracle as oracle
     import pytest
-    from svc_fakes import scene
+
+    from tests.fakes.service import scene
+    from tests.oracles import geometry as oracle
 
     cam = SwitchableSource(fps=5)
     cfg = make_config(fc.port, mavlink__max_target_age_ms=5000, model__watchdog_s=10)

@@ -15,11 +15,11 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from svc_fakes import META, FakeRecipe, SwitchableSource
 
 from payload.config import load_config
 from payload.service import app
 from payload.service import health as hl
+from tests.fakes.service import META, FakeRecipe, SwitchableSource
 
 
 @pytest.fixture

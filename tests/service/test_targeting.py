@@ -1,6 +1,6 @@
 """LANDING_TARGET geometry against an independent oracle, and the staleness windows at their edges.
 
-Expected angles come from `geometry_oracle` (closed-form pinhole + scipy rotations, never
+Expected angles come from `tests.oracles.geometry` (closed-form pinhole + scipy rotations, never
 `payload.geometry`); telemetry goes in as real MAVLink messages through `Telemetry.update`.
 """
 
@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 
-import geometry_oracle as oracle
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -18,6 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from payload.config import CameraConfig, LimitsConfig, MavlinkConfig
 from payload.mavlink.telemetry import Telemetry
 from payload.service.targeting import ATTITUDE_MATCH_NS, TELEMETRY_MAX_AGE_NS, intrinsics_for, solve_target
+from tests.oracles import geometry as oracle
 
 W, H, HFOV = 320, 240, 60.0
 FX = (W / 2) / math.tan(math.radians(HFOV) / 2)  # the spec's fx = (W/2)/tan(HFOV/2), square pixels

@@ -1,0 +1,1 @@
+"""Independent oracles the product is checked against (closed-form math, other libraries)."""
