@@ -71,7 +71,7 @@ class FrameGateConfig:
 class CameraConfig:
     """Frame source and pinhole intrinsics (of the source resolution)."""
 
-    source: str = ""  # /dev/video0, 0, rtsp://..., a GStreamer pipeline, picamera2, or a video file
+    source: str = ""  # /dev/video0, 0, rtsp://..., GStreamer pipeline, picamera2, stream:HOST:PORT, a file
     loop: bool = False  # loop a video file source
     width: int = 0  # requested capture size; 0: the source's own
     height: int = 0

@@ -22,7 +22,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--config", metavar="FILE", help="TOML configuration (see `payload config --default`)")
     p.add_argument("--source", metavar="SRC", help="camera.source: /dev/video0, 0, rtsp://..., a GStreamer "
-                   "pipeline (with '!'), picamera2, or a video file")
+                   "pipeline (with '!'), picamera2, stream:HOST:PORT (a local frame stream), or a video file")
     p.add_argument("--loop", action="store_true", help="camera.loop: loop a video file")
     p.add_argument("--mavlink", metavar="CONN", help="mavlink.connection: /dev/ttyAMA0:921600, "
                    "udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT")
@@ -49,6 +49,13 @@ def build_config(args: argparse.Namespace) -> Config:
     cfg = load_config(args.config, overrides)
     if not cfg.camera.source:
         raise ConfigError("camera.source is empty: pass --source DEVICE_OR_VIDEO or set it in the config")
+    if cfg.camera.source.strip().lower().startswith("stream:"):
+        from payload.service.stream import parse_stream_address
+
+        try:
+            parse_stream_address(cfg.camera.source)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
     if cfg.mavlink.connection:
         from payload.mavlink.connection import parse_connection
 

@@ -1,7 +1,9 @@
-"""Frame sources (OpenCV V4L2/USB/GStreamer/RTSP/file, picamera2) and the capture thread.
+"""Frame sources (OpenCV V4L2/USB/GStreamer/RTSP/file, picamera2, a local stream) and the capture thread.
 
-Each frame carries its capture time on the monotonic clock (ns). The thread reopens a lost source with
-back-off and reports state changes through a callback; it sleeps (never spins) while the camera is gone.
+Each frame carries its capture time on the monotonic clock (ns): the read time, or the exposure time
+a source reports in `stamp_ns` (the local stream, `payload.service.stream`). The thread reopens a lost
+source with back-off and reports state changes through a callback; it sleeps (never spins) while the
+camera is gone.
 """
 
 from __future__ import annotations
@@ -39,8 +41,10 @@ class Source(Protocol):
 
 
 def describe_source(text: str) -> str:
-    """Which kind of source a string means: index, device, gstreamer, url, picamera2, file."""
+    """Which kind of source a string means: index, device, gstreamer, url, picamera2, stream, file."""
     s = text.strip()
+    if s.lower().startswith("stream:"):
+        return "stream"
     if s.isdigit():
         return "index"
     if s.lower() == "picamera2" or s.lower().startswith("picamera2:"):
@@ -143,8 +147,16 @@ def open_source(
     spec: str, *, loop: bool = False, width: int = 0, height: int = 0, fps: float = 0.0
 ) -> Source:
     """Open the right source for `spec`; OSError with a message naming it when it cannot be opened."""
-    if describe_source(spec) == "picamera2":
+    kind = describe_source(spec)
+    if kind == "picamera2":
         return Picamera2Source(spec, width=width, height=height)
+    if kind == "stream":
+        from payload.service.stream import StreamSource
+
+        try:
+            return StreamSource(spec)
+        except ValueError as exc:
+            raise OSError(str(exc)) from None
     return OpenCVSource(spec, loop=loop, width=width, height=height, fps=fps)
 
 
@@ -203,7 +215,7 @@ class CaptureThread:
             try:
                 while not self._stop.is_set():
                     img = src.read()
-                    t_ns = time.monotonic_ns()
+                    t_ns = getattr(src, "stamp_ns", None) or time.monotonic_ns()
                     if img is None:
                         break
                     got_any = True
