@@ -1,0 +1,35 @@
+"""A model whose output is known: one LOGISTIC op, P(safe) = sigmoid(0.05 * (gray - 128)).
+
+Bright ground (gray > 160) is safe with P > 0.83, dark ground (gray < 90) unsafe with P < 0.13; built
+without TensorFlow (tests/model/tflite_builder.py), with its metadata JSON beside it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from tests.model.tflite_builder import TensorSpec, single_op_model
+
+SIDE = 128
+SLOPE = 0.05  # per gray level
+
+
+def write_bright_is_safe_model(folder: Path, side: int = SIDE) -> Path:
+    """bright_safe.tflite (+ .json) in `folder`; uint8 in (scale SLOPE, zero point 128), uint8 out (1/256)."""
+    model = single_op_model(
+        "LOGISTIC",
+        [TensorSpec("gray", (1, side, side, 1), "uint8", SLOPE, 128)],
+        [TensorSpec("p_safe", (1, side, side, 1), "uint8", 1 / 256, 0)],
+    )
+    path = folder / "bright_safe.tflite"
+    path.write_bytes(model)
+    meta = {
+        "name": "bright_safe", "input_height": side, "input_width": side, "channels": 1,
+        # real input = pixel * scale + offset = SLOPE * (pixel - 128): the tensor then holds the pixel itself
+        "input_scale": SLOPE, "input_offset": -128 * SLOPE,
+        "classes": ["safe"], "safe_class": "safe", "theta_safe": 0.6, "theta_danger": 0.4,
+        "e1_kernel": 7, "e2_history": 3,
+    }
+    (folder / "bright_safe.json").write_text(json.dumps(meta))
+    return path

@@ -1,0 +1,190 @@
+"""Camera simulator: what a body-fixed nadir camera sees of a flat SimScene from a vehicle pose, and a
+server that streams those frames to `payload run` (`camera.source = stream:127.0.0.1:PORT`).
+
+Rendering is one homography per frame (cv2.warpPerspective of the top-down scene), so it keeps up in
+real time beside SITL and the payload. Camera: optical x = body right, optical y = body rear, optical
+z = body down (payload's default mount, pitch -90: image up is the nose), pinhole, centre W/2, H/2.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from payload.service.stream import encode_frame
+
+from .scene import SimScene
+
+log = logging.getLogger(__name__)
+
+# body axes of the optical axes (columns): x right -> body y, y down -> body -x, z forward -> body z
+R_BODY_OPTICAL = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    width: int = 640
+    height: int = 480
+    hfov_deg: float = 65.0
+    noise_sigma: float = 2.0  # sensor noise in gray levels
+
+    @property
+    def k(self) -> np.ndarray:
+        f = (self.width / 2.0) / np.tan(np.radians(self.hfov_deg) / 2.0)
+        return np.array([[f, 0.0, self.width / 2.0], [0.0, f, self.height / 2.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class Pose:
+    """Vehicle pose in local NED (m) and attitude (rad, MAVLink ZYX); t_ns its monotonic time."""
+
+    north: float
+    east: float
+    down: float
+    roll: float
+    pitch: float
+    yaw: float
+    t_ns: int = 0
+
+
+def rotation_ned_from_body(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll): body FRD vectors to NED."""
+    cr, sr, cp, sp, cy, sy = (
+        np.cos(roll),
+        np.sin(roll),
+        np.cos(pitch),
+        np.sin(pitch),
+        np.cos(yaw),
+        np.sin(yaw),
+    )
+    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    return rz @ ry @ rx
+
+
+def homography(scene: SimScene, pose: Pose, cam: CameraModel) -> np.ndarray:
+    """3x3 map from scene pixels (col, row, 1) to camera pixels for the ground plane down = 0."""
+    res = scene.res_m
+    s = np.array(
+        [[0.0, -res, scene.north_max - 0.5 * res], [res, 0.0, scene.east_min + 0.5 * res], [0.0, 0.0, 1.0]]
+    )
+    m = np.array([[1.0, 0.0, -pose.north], [0.0, 1.0, -pose.east], [0.0, 0.0, -pose.down]])
+    r_cn = R_BODY_OPTICAL.T @ rotation_ned_from_body(pose.roll, pose.pitch, pose.yaw).T
+    return cam.k @ r_cn @ m @ s
+
+
+def render(
+    scene: SimScene, pose: Pose, cam: CameraModel, rng: np.random.Generator | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(BGR image, bool safe map) seen from `pose`; outside the scene the texture is mirrored (and unsafe)."""
+    h = homography(scene, pose, cam)
+    size = (cam.width, cam.height)
+    img = cv2.warpPerspective(scene.image, h, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    safe = cv2.warpPerspective(
+        scene.safe.astype(np.uint8),
+        h,
+        size,
+        flags=cv2.INTER_NEAREST,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
+    if rng is not None and cam.noise_sigma > 0:
+        noise = np.empty(img.shape, np.int16)
+        cv2.randn(noise, 0, cam.noise_sigma)
+        img = cv2.add(img, noise, dtype=cv2.CV_8U)
+    return img, safe > 0
+
+
+def ground_point(pose: Pose, cam: CameraModel, u: float, v: float) -> tuple[float, float] | None:
+    """(north, east) where pixel (u, v) meets the ground; None if it looks above the horizon."""
+    ray_c = np.linalg.solve(cam.k, np.array([u, v, 1.0]))
+    ray_n = rotation_ned_from_body(pose.roll, pose.pitch, pose.yaw) @ R_BODY_OPTICAL @ ray_c
+    if ray_n[2] <= 1e-9:
+        return None
+    t = -pose.down / ray_n[2]
+    return pose.north + t * ray_n[0], pose.east + t * ray_n[1]
+
+
+class FrameServer:
+    """Streams rendered frames to one client at a time on 127.0.0.1 at `fps` (bounded by `stop()`).
+
+    `pose_fn()` returns the newest Pose (or None: nothing is sent until a pose is known). The frame's
+    exposure time is the pose's own time, so the payload looks up the attitude the image was made with.
+    """
+
+    def __init__(
+        self,
+        scene: SimScene,
+        pose_fn: Callable[[], Pose | None],
+        cam: CameraModel,
+        *,
+        fps: float = 10.0,
+        seed: int = 0,
+    ) -> None:
+        self.scene, self.pose_fn, self.cam, self.fps = scene, pose_fn, cam, fps
+        self._rng = np.random.default_rng(seed)
+        self._srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._srv.bind(("127.0.0.1", 0))
+        self._srv.listen(1)
+        self._srv.settimeout(0.2)
+        self.port = int(self._srv.getsockname()[1])
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="camera-sim", daemon=True)
+        self.sent = 0
+        self.render_ms: list[float] = []
+        self.send_times: list[float] = []
+
+    @property
+    def source(self) -> str:
+        return f"stream:127.0.0.1:{self.port}"
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(3.0)
+        self._srv.close()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._srv.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            with contextlib.closing(conn):
+                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                self._serve(conn)
+
+    def _serve(self, conn: socket.socket) -> None:
+        period = 1.0 / self.fps
+        nxt = time.monotonic()
+        while not self._stop.is_set():
+            delay = nxt - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            nxt = max(nxt + period, time.monotonic() - period)
+            pose = self.pose_fn()
+            if pose is None:
+                continue
+            t0 = time.perf_counter()
+            img, _ = render(self.scene, pose, self.cam, self._rng)
+            self.render_ms.append((time.perf_counter() - t0) * 1e3)
+            try:
+                conn.sendall(encode_frame(img, pose.t_ns or time.monotonic_ns(), self.sent))
+            except OSError:
+                return
+            self.sent += 1
+            self.send_times.append(time.monotonic())

@@ -1,0 +1,224 @@
+"""The harness's own MAVLink link to the autopilot (pymavlink, as a GCS): telemetry for the camera
+simulator and the track, STATUSTEXTs, and the mission commands (mode, arm, take off, go to, land).
+
+ArduPilot and PX4 differ only in mode numbers and how a position is commanded; both are here.
+"""
+
+from __future__ import annotations
+
+import bisect
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from payload.mavlink.link import mavutil_v2
+
+from .camera import Pose
+
+log = logging.getLogger(__name__)
+
+ARDU_MODES = {"GUIDED": 4, "LOITER": 5, "LAND": 9}
+PX4_MAIN_AUTO = 4
+PX4_SUB = {"TAKEOFF": 2, "LOITER": 3, "LAND": 6, "PRECLAND": 9}
+
+
+class FlightError(RuntimeError):
+    """The scenario cannot go on (a timeout or a refusal), with what was waited for."""
+
+
+@dataclass
+class StatusText:
+    t: float  # monotonic s
+    severity: int
+    text: str
+
+
+@dataclass
+class Telemetry:
+    """Newest samples (with monotonic arrival times) and the records kept for the report."""
+
+    pose: Pose | None = None
+    local: tuple[float, float, float, float] | None = None  # t, n, e, d
+    attitude: tuple[float, float, float, float] | None = None  # t, roll, pitch, yaw
+    global_pos: Any = None
+    heartbeat: Any = None
+    armed: bool = False
+    home: tuple[float, float, float] | None = None  # lat, lon (deg), alt (m, AMSL)
+    texts: list[StatusText] = field(default_factory=list)
+    track: list[tuple[float, float, float, float]] = field(default_factory=list)
+    poses: list[Pose] = field(default_factory=list)  # every pose, for looking up a frame's attitude
+    acks: dict[int, int] = field(default_factory=dict)
+
+
+class VehicleLink:
+    """A reader thread over one pymavlink connection; every wait is bounded."""
+
+    def __init__(
+        self, connection: str, autopilot: str, *, on_text: Callable[[StatusText], None] | None = None
+    ):
+        mavutil = mavutil_v2()
+        self.autopilot = autopilot
+        self.mav = mavutil.mavlink_connection(
+            connection, source_system=245, source_component=190, autoreconnect=True
+        )
+        self.tm = Telemetry()
+        self.on_text = on_text
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="gcs-rx", daemon=True)
+        self._thread.start()
+        self._last_hb_sent = 0.0
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.mav.close()
+
+    def _gcs_heartbeat(self) -> None:
+        now = time.monotonic()
+        if now - self._last_hb_sent >= 1.0:
+            self._last_hb_sent = now
+            m = self.mav.mav
+            self.mav.mav.heartbeat_send(m.MAV_TYPE_GCS if hasattr(m, "MAV_TYPE_GCS") else 6, 8, 0, 0, 0)
+
+    def _run(self) -> None:
+        track_t = 0.0
+        while not self._stop.is_set():
+            try:
+                self._gcs_heartbeat()
+                msg = self.mav.recv_match(blocking=True, timeout=0.2)
+            except Exception as exc:  # a socket closing under us at the end
+                if self._stop.is_set():
+                    return
+                log.debug("gcs link: %s", exc)
+                time.sleep(0.1)
+                continue
+            if msg is None:
+                continue
+            kind = msg.get_type()
+            if msg.get_srcComponent() != 1 and kind not in ("STATUSTEXT",):
+                continue
+            now = time.monotonic()
+            with self._lock:
+                tm = self.tm
+                if kind == "HEARTBEAT" and msg.get_srcComponent() == 1 and msg.type not in (6, 18):
+                    tm.heartbeat = msg
+                    tm.armed = bool(msg.base_mode & 128)
+                elif kind == "LOCAL_POSITION_NED":
+                    tm.local = (now, msg.x, msg.y, msg.z)
+                    if now - track_t >= 0.2:
+                        tm.track.append(tm.local)
+                        track_t = now
+                elif kind == "ATTITUDE":
+                    tm.attitude = (now, msg.roll, msg.pitch, msg.yaw)
+                elif kind == "GLOBAL_POSITION_INT":
+                    tm.global_pos = msg
+                elif kind == "HOME_POSITION":
+                    tm.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+                elif kind == "COMMAND_ACK":
+                    tm.acks[msg.command] = msg.result
+                elif kind == "STATUSTEXT":
+                    st = StatusText(now, msg.severity, msg.text)
+                    tm.texts.append(st)
+                    if self.on_text:
+                        self.on_text(st)
+                if tm.local and tm.attitude and kind in ("LOCAL_POSITION_NED", "ATTITUDE"):
+                    _, n, e, d = tm.local
+                    ta, r, p, y = tm.attitude
+                    tm.pose = Pose(n, e, d, r, p, y, int(max(ta, tm.local[0]) * 1e9))
+                    tm.poses.append(tm.pose)
+
+    # --- queries -------------------------------------------------------------------------------
+    def pose_at(self, t_ns: int) -> Pose | None:
+        """The pose nearest in time to `t_ns` (monotonic ns)."""
+        with self._lock:
+            poses = self.tm.poses
+            i = bisect.bisect_left(poses, t_ns, key=lambda p: p.t_ns)
+            cands = poses[max(0, i - 1) : i + 1]
+        return min(cands, key=lambda p: abs(p.t_ns - t_ns)) if cands else None
+
+    def pose(self) -> Pose | None:
+        """Newest pose; its t_ns is on time.monotonic_ns()'s clock (arrival of the newer sample)."""
+        with self._lock:
+            return self.tm.pose
+
+    def wait(self, what: str, cond: Callable[[], bool], timeout_s: float) -> None:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if cond():
+                return
+            time.sleep(0.05)
+        raise FlightError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+
+    def text_seen(self, needle: str, since: float = 0.0) -> bool:
+        with self._lock:
+            return any(needle in t.text and t.t >= since for t in self.tm.texts)
+
+    def height(self) -> float | None:
+        p = self.pose()
+        return None if p is None else -p.down
+
+    # --- commands --------------------------------------------------------------------------------
+    def command(self, cmd: int, *params: float, wait_s: float = 3.0, tries: int = 3) -> int | None:
+        """COMMAND_LONG to the autopilot; the ACK result (None if none came)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        for _ in range(tries):
+            with self._lock:
+                self.tm.acks.pop(cmd, None)
+            self.mav.mav.command_long_send(1, 1, cmd, 0, *p)
+            end = time.monotonic() + wait_s
+            while time.monotonic() < end:
+                with self._lock:
+                    if cmd in self.tm.acks:
+                        return self.tm.acks[cmd]
+                time.sleep(0.05)
+        return None
+
+    def request_streams(self, hz: float = 25.0) -> None:
+        """Message intervals for what the camera simulator and the report need."""
+        for msg_id in (32, 30, 33, 242):  # LOCAL_POSITION_NED, ATTITUDE, GLOBAL_POSITION_INT, HOME_POSITION
+            rate = 1.0 if msg_id == 242 else hz
+            self.command(511, msg_id, 1e6 / rate, wait_s=1.0, tries=2)
+
+    def set_mode(self, name: str) -> None:
+        if self.autopilot == "ardupilot":
+            res = self.command(176, 1, ARDU_MODES[name])
+        else:
+            res = self.command(176, 1, PX4_MAIN_AUTO, PX4_SUB[name])
+        if res != 0:
+            raise FlightError(f"mode {name} refused (ack {res})")
+
+    def arm(self) -> None:
+        res = self.command(400, 1)
+        if res != 0:
+            raise FlightError(f"arming refused (ack {res})")
+
+    def takeoff(self, alt_m: float) -> None:
+        if self.autopilot == "ardupilot":
+            res = self.command(22, 0, 0, 0, 0, 0, 0, alt_m)
+        else:
+            res = self.command(22, -1, 0, 0, math.nan, math.nan, math.nan, math.nan)
+        if res != 0:
+            raise FlightError(f"takeoff refused (ack {res})")
+
+    def goto_local(self, north: float, east: float, alt_m: float) -> None:
+        """Fly to a local NED point at `alt_m` above home (GUIDED / PX4 reposition)."""
+        if self.autopilot == "ardupilot":
+            self.mav.mav.set_position_target_local_ned_send(
+                0, 1, 1, 1, 0b0000111111111000, north, east, -alt_m, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+            return
+        with self._lock:
+            home = self.tm.home
+        if home is None:
+            raise FlightError("no HOME_POSITION from PX4")
+        lat = home[0] + math.degrees(north / 6378137.0)
+        lon = home[1] + math.degrees(east / (6378137.0 * math.cos(math.radians(home[0]))))
+        # MAV_CMD_DO_REPOSITION as COMMAND_INT (lat/lon as degE7)
+        self.mav.mav.command_int_send(
+            1, 1, 0, 192, 0, 0, -1, 1, 0, math.nan, int(lat * 1e7), int(lon * 1e7), home[2] + alt_m
+        )
