@@ -25,11 +25,19 @@ def write_bright_is_safe_model(folder: Path, side: int = SIDE) -> Path:
     path = folder / "bright_safe.tflite"
     path.write_bytes(model)
     meta = {
-        "name": "bright_safe", "input_height": side, "input_width": side, "channels": 1,
+        "name": "bright_safe",
+        "input_height": side,
+        "input_width": side,
+        "channels": 1,
         # real input = pixel * scale + offset = SLOPE * (pixel - 128): the tensor then holds the pixel itself
-        "input_scale": SLOPE, "input_offset": -128 * SLOPE,
-        "classes": ["safe"], "safe_class": "safe", "theta_safe": 0.6, "theta_danger": 0.4,
-        "e1_kernel": 7, "e2_history": 3,
+        "input_scale": SLOPE,
+        "input_offset": -128 * SLOPE,
+        "classes": ["safe"],
+        "safe_class": "safe",
+        "theta_safe": 0.6,
+        "theta_danger": 0.4,
+        "e1_kernel": 7,
+        "e2_history": 3,
     }
     (folder / "bright_safe.json").write_text(json.dumps(meta))
     return path

@@ -157,6 +157,7 @@ def fly(sc: Scenario) -> dict:
         else:
             sitl = start_px4(work, root=sc.px4_path, extra_params=None)
         result["instance"] = sitl.instance
+        result["pids"] = [sitl.proc.pid]
         if sitl.autopilot == "ardupilot":  # SERIAL0 accepts once the binary is up
             _wait_port(sitl, 30.0)
         vehicle = VehicleLink(sitl.gcs, sc.autopilot, on_text=lambda st: log.info("FC: %s", st.text))
@@ -176,6 +177,7 @@ def fly(sc: Scenario) -> dict:
                 log_path=work / "payload.log",
                 env=env,
             )
+            result["pids"].append(payload_proc.pid)
         _wait_ready_and_take_off(vehicle, sc, t0)
         phases["airborne"] = time.monotonic() - t0
         n, e = sc.start_ne
@@ -217,6 +219,7 @@ def fly(sc: Scenario) -> dict:
                 ground_of=lambda r: target_ground_point(
                     r, vehicle.pose_at(int(r.time_usec * 1e3)), sc.camera
                 ),
+                height_at=lambda t: _height(vehicle.pose_at(int(t * 1e9))),
             )
         )
         result["track"] = [(round(n_, 2), round(e_, 2), round(d_, 2)) for _, n_, e_, d_ in vehicle.tm.track]
@@ -246,6 +249,10 @@ def fly(sc: Scenario) -> dict:
         shutil.rmtree(work, ignore_errors=True)
         result["wall_s"] = round(time.monotonic() - t0, 1)
     return result
+
+
+def _height(pose: Pose | None) -> float | None:
+    return None if pose is None else -pose.down
 
 
 def _px4_int(v: int) -> float:

@@ -4,6 +4,7 @@ landing point (where the final targets pointed) and the error to it."""
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Sequence
 
@@ -45,6 +46,10 @@ def stream_stats(times: Sequence[float], ages_ms: Sequence[float]) -> dict:
     }
 
 
+def _round(x: float | None, nd: int = 2) -> float | None:
+    return None if x is None else round(x, nd)
+
+
 def landing_metrics(
     *,
     scene: SimScene,
@@ -54,6 +59,7 @@ def landing_metrics(
     targets: Sequence,
     texts: Sequence,
     ground_of: Callable[[object], tuple[float, float] | None],
+    height_at: Callable[[float], float | None] = lambda t: None,
 ) -> dict:
     """The report fields of one landing (see docs/sim.md)."""
     safe, clearance = scene.lookup(*touchdown)
@@ -65,6 +71,11 @@ def landing_metrics(
         (round(p[0], 2), round(p[1], 2)) for p in (ground_of(r) for r in targets[::3]) if p is not None
     ]
     lost_descent = [x for x in texts if _is_lost(x.text) and t_land <= x.t <= t_down]
+    gaps = [
+        {"t_s": round(a.t - t_land, 2), "gap_s": round(b.t - a.t, 3), "height_m": _round(height_at(a.t))}
+        for a, b in itertools.pairwise(descent)
+        if b.t - a.t > 0.5
+    ]
     out = {
         "touchdown_ne": [round(touchdown[0], 3), round(touchdown[1], 3)],
         "touchdown_safe": safe,
@@ -75,6 +86,7 @@ def landing_metrics(
         "precland_texts": [x.text for x in texts if any(w in x.text.lower() for w in PRECLAND_WORDS)],
         "targets_descent": stream_stats([r.t for r in descent], [r.age_ms for r in descent]),
         "targets_flight": stream_stats([r.t for r in targets], [r.age_ms for r in targets]),
+        "gaps_descent": gaps,
         "chosen_point_ne": [round(chosen[0], 3), round(chosen[1], 3)] if chosen else None,
         "horizontal_error_m": round(math.hypot(touchdown[0] - chosen[0], touchdown[1] - chosen[1]), 3)
         if chosen

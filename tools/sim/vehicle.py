@@ -63,7 +63,7 @@ class VehicleLink:
         mavutil = mavutil_v2()
         self.autopilot = autopilot
         self.mav = mavutil.mavlink_connection(
-            connection, source_system=245, source_component=190, autoreconnect=True
+            connection, source_system=255, source_component=190, autoreconnect=True
         )
         self.tm = Telemetry()
         self.on_text = on_text

@@ -1,0 +1,56 @@
+"""End to end on the real ArduCopter SITL: camera simulator -> `payload run` (a model whose output is
+known: bright = safe) -> LANDING_TARGET -> AC_PrecLand -> touchdown on the only safe area, a bright pad
+whose centre is 7 m from the start point. Skips when the SITL binary is absent (a clone without ../shared).
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+from known_model import write_bright_is_safe_model
+
+from tools.sim.autopilot import missing_reason
+from tools.sim.harness import Scenario, fly
+from tools.sim.scene import bright_pad_scene
+
+pytestmark = pytest.mark.slow
+
+REASON = missing_reason("ardupilot")
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+@pytest.mark.skipif(REASON is not None, reason=REASON or "")
+def test_ardupilot_lands_on_the_only_safe_area(tmp_path):
+    model = write_bright_is_safe_model(tmp_path)
+    scene = bright_pad_scene(0, pad_centre_ne=(6.0, 4.0), pad_side_m=6.0)
+    assert scene.lookup(0.0, 0.0) == (False, 0.0)  # the start point is unsafe ground
+    rec = fly(
+        Scenario(
+            scene=scene,
+            autopilot="ardupilot",
+            start_ne=(0.0, 0.0),
+            alt_m=10.0,
+            hover_s=3.0,
+            model=model,
+            backend="litert",
+            land_timeout_s=90.0,
+        )
+    )
+    assert "error" not in rec, rec.get("error")
+    assert rec["touchdown_safe"], rec["touchdown_ne"]
+    assert rec["clearance_m"] > 0.5
+    assert rec["chosen_point_safe"] and rec["horizontal_error_m"] < 1.0
+    assert rec["target_lost_count"] == 0, rec["autopilot_texts"]
+    assert "PrecLand: Init Complete" in rec["precland_texts"]
+    stream = rec["targets_descent"]
+    assert stream["count"] > 50 and stream["max_gap_s"] < 2.0 and stream["age_ms_max"] < 500
+    assert rec["payload_exit"] == 0
+    assert all(_gone(pid) for pid in rec["pids"])  # SITL and payload stopped
