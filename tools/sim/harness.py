@@ -106,6 +106,7 @@ def _payload_cmd(sc: Scenario, source: str, connection: str, status: Path) -> li
 def _wait_ready_and_take_off(v: VehicleLink, sc: Scenario, t0: float) -> None:
     if sc.autopilot == "ardupilot":
         v.wait("'EKF3 IMU0 is using GPS'", lambda: v.text_seen("is using GPS"), 120)
+        v.set_ground_here()
         v.set_mode("GUIDED")
         end = time.monotonic() + 60
         while True:  # pre-arm checks pass a little after the GPS is in use
@@ -118,8 +119,9 @@ def _wait_ready_and_take_off(v: VehicleLink, sc: Scenario, t0: float) -> None:
                 time.sleep(2.0)
         v.takeoff(sc.alt_m)
     else:
-        v.mav.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", sc.alt_m, 9)
+        v.param_set("MIS_TAKEOFF_ALT", sc.alt_m)
         v.wait("PX4 global position and home", lambda: v.tm.home is not None and v.pose() is not None, 90)
+        v.set_ground_here()
         end = time.monotonic() + 60
         while True:
             try:
@@ -164,7 +166,7 @@ def fly(sc: Scenario) -> dict:
         vehicle.wait("autopilot heartbeat", lambda: vehicle.tm.heartbeat is not None, 60)
         vehicle.request_streams()
         if sc.autopilot == "px4":
-            vehicle.mav.mav.param_set_send(1, 1, b"SDLOG_MODE", _px4_int(-1), 6)
+            vehicle.param_set("SDLOG_MODE", _px4_int(-1), 6)
         if sc.payload:
             tap = MavlinkTap(*sitl.companion)
             tap.start()

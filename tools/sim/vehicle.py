@@ -72,6 +72,8 @@ class VehicleLink:
         self._thread = threading.Thread(target=self._run, name="gcs-rx", daemon=True)
         self._thread.start()
         self._last_hb_sent = 0.0
+        self.sysid = 1  # latched from the autopilot's heartbeat (PX4 SITL instance N is system N + 1)
+        self.ground_down = 0.0  # local z of the ground (set on the ground before take-off)
 
     def close(self) -> None:
         self._stop.set()
@@ -107,6 +109,7 @@ class VehicleLink:
                 tm = self.tm
                 if kind == "HEARTBEAT" and msg.get_srcComponent() == 1 and msg.type not in (6, 18):
                     tm.heartbeat = msg
+                    self.sysid = msg.get_srcSystem()
                     tm.armed = bool(msg.base_mode & 128)
                 elif kind == "LOCAL_POSITION_NED":
                     tm.local = (now, msg.x, msg.y, msg.z)
@@ -129,7 +132,7 @@ class VehicleLink:
                 if tm.local and tm.attitude and kind in ("LOCAL_POSITION_NED", "ATTITUDE"):
                     _, n, e, d = tm.local
                     ta, r, p, y = tm.attitude
-                    tm.pose = Pose(n, e, d, r, p, y, int(max(ta, tm.local[0]) * 1e9))
+                    tm.pose = Pose(n, e, d - self.ground_down, r, p, y, int(max(ta, tm.local[0]) * 1e9))
                     tm.poses.append(tm.pose)
 
     # --- queries -------------------------------------------------------------------------------
@@ -158,6 +161,12 @@ class VehicleLink:
         with self._lock:
             return any(needle in t.text and t.t >= since for t in self.tm.texts)
 
+    def set_ground_here(self) -> None:
+        """Take the current local z as the ground (PX4's EKF origin can sit a few dm off it)."""
+        with self._lock:
+            if self.tm.local is not None:
+                self.ground_down = self.tm.local[3]
+
     def height(self) -> float | None:
         p = self.pose()
         return None if p is None else -p.down
@@ -169,7 +178,7 @@ class VehicleLink:
         for _ in range(tries):
             with self._lock:
                 self.tm.acks.pop(cmd, None)
-            self.mav.mav.command_long_send(1, 1, cmd, 0, *p)
+            self.mav.mav.command_long_send(self.sysid, 1, cmd, 0, *p)
             end = time.monotonic() + wait_s
             while time.monotonic() < end:
                 with self._lock:
@@ -183,6 +192,9 @@ class VehicleLink:
         for msg_id in (32, 30, 33, 242):  # LOCAL_POSITION_NED, ATTITUDE, GLOBAL_POSITION_INT, HOME_POSITION
             rate = 1.0 if msg_id == 242 else hz
             self.command(511, msg_id, 1e6 / rate, wait_s=1.0, tries=2)
+
+    def param_set(self, name: str, value: float, param_type: int = 9) -> None:
+        self.mav.mav.param_set_send(self.sysid, 1, name.encode(), value, param_type)
 
     def set_mode(self, name: str) -> None:
         if self.autopilot == "ardupilot":
@@ -209,7 +221,7 @@ class VehicleLink:
         """Fly to a local NED point at `alt_m` above home (GUIDED / PX4 reposition)."""
         if self.autopilot == "ardupilot":
             self.mav.mav.set_position_target_local_ned_send(
-                0, 1, 1, 1, 0b0000111111111000, north, east, -alt_m, 0, 0, 0, 0, 0, 0, 0, 0
+                0, self.sysid, 1, 1, 0b0000111111111000, north, east, -alt_m, 0, 0, 0, 0, 0, 0, 0, 0
             )
             return
         with self._lock:
@@ -220,5 +232,5 @@ class VehicleLink:
         lon = home[1] + math.degrees(east / (6378137.0 * math.cos(math.radians(home[0]))))
         # MAV_CMD_DO_REPOSITION as COMMAND_INT (lat/lon as degE7)
         self.mav.mav.command_int_send(
-            1, 1, 0, 192, 0, 0, -1, 1, 0, math.nan, int(lat * 1e7), int(lon * 1e7), home[2] + alt_m
+            self.sysid, 1, 0, 192, 0, 0, -1, 1, 0, math.nan, int(lat * 1e7), int(lon * 1e7), home[2] + alt_m
         )
