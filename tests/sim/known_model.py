@@ -41,3 +41,14 @@ def write_bright_is_safe_model(folder: Path, side: int = SIDE) -> Path:
     }
     (folder / "bright_safe.json").write_text(json.dumps(meta))
     return path
+
+
+def main() -> None:
+    """Regenerate the committed copy: `python -m tests.sim.known_model` (for `tools.sim --scene pad`)."""
+    print(write_bright_is_safe_model(FIXTURE.parent))
+
+
+FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "models" / "bright_safe.tflite"
+
+if __name__ == "__main__":
+    main()

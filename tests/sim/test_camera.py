@@ -71,3 +71,26 @@ def test_homography_maps_ground_points_to_their_pixels(scene):
         col, row = scene.to_pixel(np.array(n), np.array(e))
         p = h @ np.array([col, row, 1.0])
         assert p[:2] / p[2] == pytest.approx([u, v], abs=1e-6)
+
+
+def test_committed_known_model_is_the_builders_output(tmp_path):
+    from known_model import FIXTURE, write_bright_is_safe_model
+
+    fresh = write_bright_is_safe_model(tmp_path)
+    assert FIXTURE.read_bytes() == fresh.read_bytes()
+    assert FIXTURE.with_suffix(".json").read_text() == fresh.with_suffix(".json").read_text()
+
+
+def test_known_model_output_is_the_logistic_of_the_pixel():
+    """LiteRT on the committed model: P(safe) = sigmoid(0.05 (pixel - 128)) within one output step."""
+    from ai_edge_litert.interpreter import Interpreter
+    from known_model import FIXTURE, SIDE, SLOPE
+
+    it = Interpreter(model_path=str(FIXTURE))
+    it.allocate_tensors()
+    x = (np.arange(SIDE * SIDE) % 256).astype(np.uint8).reshape(1, SIDE, SIDE, 1)
+    it.set_tensor(it.get_input_details()[0]["index"], x)
+    it.invoke()
+    p = it.get_tensor(it.get_output_details()[0]["index"]).astype(float) / 256.0
+    expect = 1.0 / (1.0 + np.exp(-SLOPE * (x.astype(float) - 128.0)))
+    assert np.abs(p - expect).max() <= 1.5 / 256

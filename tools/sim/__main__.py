@@ -20,7 +20,7 @@ def _scene(spec: str, seed: int):
     if spec == "procedural":
         return sc.procedural(seed)
     if spec == "pad":
-        return sc.bright_pad_scene(seed)
+        return sc.bright_pad_scene(seed, pad_centre_ne=sc.random_pad_centre(seed))
     parts = spec.split(",")
     if len(parts) == 3:
         return sc.from_files(Path(parts[0]), Path(parts[1]), float(parts[2]))

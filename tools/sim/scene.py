@@ -141,6 +141,13 @@ def procedural(seed: int, *, res_m: float = 0.0625, safe_level: float = 0.5) -> 
     return centred(f"procedural:{seed}", rgb[..., ::-1].copy(), view.mask(safe_level) > 0, res_m)
 
 
+def random_pad_centre(seed: int, min_m: float = 5.0, max_m: float = 8.0) -> tuple[float, float]:
+    """A seeded pad centre `min_m`..`max_m` from home in a random direction (for `--scene pad`)."""
+    rng = np.random.default_rng(20_000 + seed)
+    r, a = rng.uniform(min_m, max_m), rng.uniform(0.0, 2.0 * np.pi)
+    return round(float(r * np.cos(a)), 2), round(float(r * np.sin(a)), 2)
+
+
 def from_files(image_path: Path, safe_path: Path, res_m: float) -> SimScene:
     """A scene from a top-down image and a mask (255 safe) of the same size, home at the centre."""
     image = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
