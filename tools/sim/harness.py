@@ -228,7 +228,11 @@ def fly(sc: Scenario) -> dict:
         if server is not None:
             result["camera_fps"] = _rate(server.send_times)
             result["render_ms_median"] = _median(server.render_ms)
-        result["payload_status"] = _read_json(work / "status.json")
+        status = _read_json(work / "status.json")
+        result["payload_status"] = status
+        for key in ("targets_sent", "stale_dropped", "inference_ms", "processed_fps", "latency_ms_p50"):
+            if key in status:
+                result[f"payload_{key}"] = status[key]
     except FlightError as exc:
         result["error"] = str(exc)
         if sitl is not None:

@@ -97,6 +97,12 @@ def landing_metrics(
     return out
 
 
+def _max_gap(landings: Sequence[dict]) -> float | None:
+    gaps = [r["targets_descent"]["max_gap_s"] for r in landings if r.get("targets_descent")]
+    gaps = [g for g in gaps if g is not None]
+    return max(gaps) if gaps else None
+
+
 def aggregate(landings: Sequence[dict]) -> dict:
     """Per (autopilot, payload) group: landings flown, failures, safe touchdowns, medians."""
     groups: dict[str, list[dict]] = {}
@@ -120,9 +126,8 @@ def aggregate(landings: Sequence[dict]) -> dict:
             "horizontal_error_m_median": med("horizontal_error_m"),
             "time_to_land_s_median": med("time_to_land_s"),
             "target_lost_descent_total": sum(r.get("target_lost_count", 0) for r in ok),
-            "max_gap_s_descent_max": max(
-                (r["targets_descent"]["max_gap_s"] or 0.0 for r in ok if r.get("targets_descent")),
-                default=None,
-            ),
+            "max_gap_s_descent_max": _max_gap(ok),
+            "payload_targets_sent_median": med("payload_targets_sent"),
+            "payload_inference_ms_median": med("payload_inference_ms"),
         }
     return out

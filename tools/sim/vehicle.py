@@ -21,6 +21,7 @@ from .camera import Pose
 
 log = logging.getLogger(__name__)
 
+CAMERA_MIN_HEIGHT_M = 0.1  # the lens above the ground when the vehicle stands on it
 ARDU_MODES = {"GUIDED": 4, "LOITER": 5, "LAND": 9}
 PX4_MAIN_AUTO = 4
 PX4_SUB = {"TAKEOFF": 2, "LOITER": 3, "LAND": 6, "PRECLAND": 9}
@@ -129,10 +130,13 @@ class VehicleLink:
                     tm.texts.append(st)
                     if self.on_text:
                         self.on_text(st)
-                if tm.local and tm.attitude and kind in ("LOCAL_POSITION_NED", "ATTITUDE"):
-                    _, n, e, d = tm.local
+                if tm.attitude and kind in ("LOCAL_POSITION_NED", "ATTITUDE"):
+                    # before the EKF has a local position the vehicle stands at home: the camera still
+                    # sees the ground (as a real one would); it is never below CAMERA_MIN_HEIGHT_M
+                    tl, n, e, d = tm.local or (0.0, 0.0, 0.0, self.ground_down)
                     ta, r, p, y = tm.attitude
-                    tm.pose = Pose(n, e, d - self.ground_down, r, p, y, int(max(ta, tm.local[0]) * 1e9))
+                    down = min(d - self.ground_down, -CAMERA_MIN_HEIGHT_M)
+                    tm.pose = Pose(n, e, down, r, p, y, int(max(ta, tl) * 1e9))
                     tm.poses.append(tm.pose)
 
     # --- queries -------------------------------------------------------------------------------
