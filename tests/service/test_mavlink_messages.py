@@ -169,6 +169,17 @@ def test_telemetry_keeps_latest_with_times():
     assert t.attitude is None and t.gimbal is None
 
 
+@pytest.mark.parametrize(
+    "relative_alt_mm,height", [(3, None), (-8, None), (499, None), (501, 0.501), (12_000, 12.0)]
+)
+def test_relative_altitude_near_the_ground_is_no_height(relative_alt_mm, height):
+    """On the ground the relative altitude is noise (SITL: -8..+3 mm): no distance rather than 3 mm,
+    which made ArduPilot find the target while landed and lose it when the noise went negative."""
+    t = Telemetry()
+    t.update(_Msg("GLOBAL_POSITION_INT", relative_alt=relative_alt_mm), 0)
+    assert t.height_m(100, 1_000) == (pytest.approx(height) if height else None)
+
+
 def test_reboot_detector():
     r = RebootDetector(heartbeat_timeout_s=3.0)
     assert not r.on_heartbeat(0.0) and not r.on_heartbeat(1.0)

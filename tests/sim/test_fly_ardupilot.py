@@ -1,6 +1,9 @@
 """End to end on the real ArduCopter SITL: camera simulator -> `payload run` (a model whose output is
-known: bright = safe) -> LANDING_TARGET -> AC_PrecLand -> touchdown on the only safe area, a bright pad
-whose centre is 7 m from the start point. Skips when the SITL binary is absent (a clone without ../shared).
+known: bright = safe) -> LANDING_TARGET -> AC_PrecLand -> touchdown on the only safe area, a bright pad.
+
+The vehicle stands on the pad (home) while payload streams, climbs over it (no 'Target Lost' while the
+site stays safe: the ground-noise distance of issue 10), flies to the start point 7.2 m away over unsafe
+ground, hovers and lands in LAND. Skips when the SITL binary is absent (a clone without ../shared).
 """
 
 from __future__ import annotations
@@ -30,13 +33,14 @@ def _gone(pid: int) -> bool:
 @pytest.mark.skipif(REASON is not None, reason=REASON or "")
 def test_ardupilot_lands_on_the_only_safe_area(tmp_path):
     model = write_bright_is_safe_model(tmp_path)
-    scene = bright_pad_scene(0, pad_centre_ne=(6.0, 4.0), pad_side_m=6.0)
-    assert scene.lookup(0.0, 0.0) == (False, 0.0)  # the start point is unsafe ground
+    scene = bright_pad_scene(0, pad_centre_ne=(0.0, 0.0), pad_side_m=6.0)
+    start = (-6.0, -4.0)
+    assert scene.lookup(*start) == (False, 0.0)  # the start point is unsafe ground
     rec = fly(
         Scenario(
             scene=scene,
             autopilot="ardupilot",
-            start_ne=(0.0, 0.0),
+            start_ne=start,
             alt_m=10.0,
             hover_s=3.0,
             model=model,
@@ -49,6 +53,10 @@ def test_ardupilot_lands_on_the_only_safe_area(tmp_path):
     assert rec["clearance_m"] > 0.5
     assert rec["chosen_point_safe"] and rec["horizontal_error_m"] < 1.0
     assert rec["target_lost_count"] == 0, rec["autopilot_texts"]
+    texts = rec["autopilot_texts"]
+    climb = [text for t, text in texts if t <= rec["phases_s"]["airborne"]]
+    assert "PrecLand: Target Found" in climb and "PrecLand: Init Complete" in climb, texts
+    assert "PrecLand: Target Lost" not in climb, texts
     assert "PrecLand: Init Complete" in rec["precland_texts"]
     stream = rec["targets_descent"]
     assert stream["count"] > 50 and stream["max_gap_s"] < 2.0 and stream["age_ms_max"] < 500
