@@ -217,7 +217,11 @@ class VehicleLink:
         if self.autopilot == "ardupilot":
             res = self.command(22, 0, 0, 0, 0, 0, 0, alt_m)
         else:
-            res = self.command(22, -1, 0, 0, math.nan, math.nan, math.nan, math.nan)
+            with self._lock:
+                home = self.tm.home
+            # PX4 takes param 7 as AMSL; NaN would mean MIS_TAKEOFF_ALT (a PARAM_SET over UDP can be lost)
+            alt = home[2] + alt_m if home is not None else math.nan
+            res = self.command(22, -1, 0, 0, math.nan, math.nan, math.nan, alt)
         if res != 0:
             raise FlightError(f"takeoff refused (ack {res})")
 
