@@ -21,10 +21,14 @@ def _scene(spec: str, seed: int):
         return sc.procedural(seed)
     if spec == "pad":
         return sc.bright_pad_scene(seed, pad_centre_ne=sc.random_pad_centre(seed))
+    if spec.startswith("survey:"):
+        return sc.survey(Path(spec[len("survey:") :]), seed)
     parts = spec.split(",")
     if len(parts) == 3:
         return sc.from_files(Path(parts[0]), Path(parts[1]), float(parts[2]))
-    raise ValueError(f"--scene {spec!r}: expected procedural, pad, or IMAGE.png,MASK.png,METRES_PER_PIXEL")
+    raise ValueError(
+        f"--scene {spec!r}: expected procedural, pad, survey:CLOUD.laz or IMAGE.png,MASK.png,METRES_PER_PIXEL"
+    )
 
 
 def start_point(spec: str | None, scene_name: str, seed: int) -> tuple[float, float]:
@@ -43,7 +47,8 @@ def _common(p: argparse.ArgumentParser) -> None:
         "--scene",
         default="procedural",
         help="procedural (tools.dataset terrain of the seed), pad (one bright safe pad), or "
-        "IMAGE.png,MASK.png,METRES_PER_PIXEL (top-down image + 255=safe mask, home at centre)",
+        "survey:CLOUD.laz (a real survey, geometric labels), or IMAGE.png,MASK.png,METRES_PER_PIXEL "
+        "(top-down image + 255=safe mask, home at centre)",
     )
     p.add_argument("--alt", type=float, default=12.0, help="hover altitude above home, m")
     p.add_argument("--hover", type=float, default=6.0, help="hover time at the start point before landing, s")

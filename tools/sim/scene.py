@@ -111,20 +111,56 @@ def bright_pad_scene(
 
 def procedural(seed: int, *, res_m: float = 0.0625, safe_level: float = 0.5) -> SimScene:
     """tools.dataset's procedural terrain for `seed`, labelled from its geometry, rendered top-down
-    (a near-orthographic camera 5 km up) into an image and a label map, home at its centre."""
-    from tools.dataset.camera import Camera
+    into an image and a label map, home at its centre."""
     from tools.dataset.features import FeatureOptions
     from tools.dataset.labels import LabelOptions
-    from tools.dataset.render import Lighting, Renderer
     from tools.dataset.scene import procedural_scene
     from tools.dataset.terrain import TerrainOptions
 
     labelled = procedural_scene(seed, TerrainOptions(), LabelOptions(), FeatureOptions())
-    xmin, ymin, xmax, ymax = labelled.mesh.bounds_xy
-    n = round((xmax - xmin) / res_m)
-    up = 5000.0
-    f = (n / 2.0) / ((xmax - xmin) / 2.0 / up)
-    # camera axes in world (x east, y north, z up): right = +x, down (image rows) = -y, forward = -z
+    return top_down(
+        labelled.mesh,
+        labelled.mesh.bounds_xy,
+        f"procedural:{seed}",
+        res_m=res_m,
+        safe_level=safe_level,
+        texture_seed=seed,
+    )
+
+
+def survey(path: Path, seed: int = 0, *, res_m: float = 0.0625, chunk_m: float = 160.0) -> SimScene:
+    """A real survey (e.g. an RGB photogrammetry cloud) meshed and labelled by tools.dataset (the
+    paper's geometric rules), rendered top-down; the first chunk of `chunk_m` (default: all of a
+    small survey). Holes in the cloud (no surface) are unsafe."""
+    from tools.dataset.features import FeatureOptions
+    from tools.dataset.labels import LabelOptions
+    from tools.dataset.scene import SurveyOptions, SurveySlices
+
+    slices = SurveySlices(path, SurveyOptions(chunk_m=chunk_m), LabelOptions(), FeatureOptions(), seed)
+    labelled = next(iter(slices))
+    return top_down(labelled.mesh, labelled.aim_bounds, f"survey:{path.name}", res_m=res_m)
+
+
+def top_down(
+    mesh,
+    bounds: tuple[float, float, float, float],
+    name: str,
+    *,
+    res_m: float = 0.0625,
+    safe_level: float = 0.5,
+    texture_seed: int = 0,
+) -> SimScene:
+    """Render a labelled SurfaceMesh straight down over `bounds` (x east, y north, z up) with a camera
+    5 km up (near-orthographic) into a SimScene with home at the centre of `bounds`."""
+    from tools.dataset.camera import Camera
+    from tools.dataset.render import Lighting, Renderer
+
+    xmin, ymin, xmax, ymax = bounds
+    side = max(xmax - xmin, ymax - ymin)
+    n = round(side / res_m)
+    up = 5000.0 + float(mesh.vertices[:, 2].max())
+    f = (n / 2.0) / (side / 2.0 / up)
+    # camera axes in world: right = +x (east), down (image rows) = -y (south), forward = -z
     rotation = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
     cam = Camera(
         n,
@@ -136,9 +172,9 @@ def procedural(seed: int, *, res_m: float = 0.0625, safe_level: float = 0.5) -> 
         np.array([(xmin + xmax) / 2.0, (ymin + ymax) / 2.0, up]),
         rotation,
     )
-    view = Renderer(labelled.mesh, texture_seed=seed).render(cam, Lighting())
+    view = Renderer(mesh, texture_seed=texture_seed).render(cam, Lighting())
     rgb = np.clip(np.round(view.color * 255.0), 0, 255).astype(np.uint8)
-    return centred(f"procedural:{seed}", rgb[..., ::-1].copy(), view.mask(safe_level) > 0, res_m)
+    return centred(name, rgb[..., ::-1].copy(), view.mask(safe_level) > 0, res_m)
 
 
 def random_pad_centre(seed: int, min_m: float = 5.0, max_m: float = 8.0) -> tuple[float, float]:
