@@ -121,6 +121,7 @@ def _wait_ready_and_take_off(v: VehicleLink, sc: Scenario, t0: float) -> None:
     else:
         v.param_set("MIS_TAKEOFF_ALT", sc.alt_m)
         v.wait("PX4 global position and home", lambda: v.tm.home is not None and v.pose() is not None, 90)
+        _wait_home_settled(v, 60.0)
         v.set_ground_here()
         end = time.monotonic() + 60
         while True:
@@ -255,6 +256,21 @@ def fly(sc: Scenario) -> dict:
         shutil.rmtree(work, ignore_errors=True)
         result["wall_s"] = round(time.monotonic() - t0, 1)
     return result
+
+
+def _wait_home_settled(v: VehicleLink, timeout_s: float, window_s: float = 4.0) -> None:
+    """PX4 re-sends HOME_POSITION while its estimator converges; take off only once its altitude held
+    within 0.2 m for `window_s` (else the AMSL take-off altitude is off by the change)."""
+    end = time.monotonic() + timeout_s
+    ref, since = v.tm.home, time.monotonic()
+    while time.monotonic() < end:
+        home = v.tm.home
+        if ref is None or home is None or abs(home[2] - ref[2]) > 0.2:
+            ref, since = home, time.monotonic()
+        elif time.monotonic() - since >= window_s:
+            return
+        time.sleep(0.2)
+    raise FlightError(f"PX4 home altitude did not settle in {timeout_s:.0f} s")
 
 
 def _height(pose: Pose | None) -> float | None:
