@@ -15,10 +15,6 @@ GIMBAL_FLAGS_YAW_IN_VEHICLE_FRAME = 64
 GIMBAL_FLAGS_YAW_IN_EARTH_FRAME = 128
 ROTATION_PITCH_270 = 25  # MAV_SENSOR_ROTATION_PITCH_270: facing down
 SIGNAL_QUALITY_INVALID = 1  # DISTANCE_SENSOR.signal_quality: 0 unknown, 1 invalid, 100 perfect
-# Below this the relative altitude is estimator/barometer noise about the ground, not a height: on the
-# ground ArduPilot SITL's wandered between -8 and +3 mm, and a 2 mm "slant range" made AC_PrecLand
-# find the target while landed and lose it 2 s after the value went back to <= 0 (docs/sim.md).
-MIN_RELATIVE_ALT_M = 0.5
 
 
 @dataclass(frozen=True)
@@ -154,13 +150,10 @@ class Telemetry:
     def height_m(self, now_ns: int, max_age_ns: int) -> float | None:
         """Height above ground: a fresh rangefinder; the relative altitude (a flat-ground guess) only
         where no rangefinder has ever reported: a valid rangefinder gone quiet is not replaced by a
-        worse guess (over a roof or a slope the altitude above home is not the height); and only from
-        MIN_RELATIVE_ALT_M (below, it is estimator noise about the ground). None: distance unknown."""
-        sources = [(self.rangefinder, 0.0)]
-        if not self.rangefinder_seen:
-            sources.append((self.relative_alt, MIN_RELATIVE_ALT_M))
-        for s, floor in sources:
-            if s is not None and now_ns - s.rx_ns <= max_age_ns and s.value > floor:
+        worse guess (over a roof or a slope the altitude above home is not the height)."""
+        sources = (self.rangefinder,) if self.rangefinder_seen else (self.rangefinder, self.relative_alt)
+        for s in sources:
+            if s is not None and now_ns - s.rx_ns <= max_age_ns and s.value > 0:
                 return s.value
         return None
 

@@ -170,11 +170,12 @@ def test_telemetry_keeps_latest_with_times():
 
 
 @pytest.mark.parametrize(
-    "relative_alt_mm,height", [(3, None), (-8, None), (499, None), (501, 0.501), (12_000, 12.0)]
+    "relative_alt_mm,height", [(3, None), (-8, None), (299, None), (301, 0.301), (12_000, 12.0)]
 )
 def test_relative_altitude_near_the_ground_is_no_height(relative_alt_mm, height):
     """On the ground the relative altitude is noise (SITL: -8..+3 mm): no distance rather than 3 mm,
-    which made ArduPilot find the target while landed and lose it when the noise went negative."""
+    which made ArduPilot find the target while landed and lose it when the noise went negative
+    (issue 10; the bound is limits.min_height_m)."""
     t = Telemetry()
     t.update(_Msg("GLOBAL_POSITION_INT", relative_alt=relative_alt_mm), 0)
     assert t.height_m(100, 1_000) == (pytest.approx(height) if height else None)

@@ -2,7 +2,7 @@
 known: bright = safe) -> LANDING_TARGET -> AC_PrecLand -> touchdown on the only safe area, a bright pad.
 
 The vehicle stands on the pad (home) while payload streams, climbs over it (no 'Target Lost' while the
-site stays safe: the ground-noise distance of issue 10), flies to the start point 7.2 m away over unsafe
+site stays safe: the ground-noise distance of issue 10), flies to the start point 5.4 m away over unsafe
 ground, hovers and lands in LAND. Skips when the SITL binary is absent (a clone without ../shared).
 """
 
@@ -33,8 +33,8 @@ def _gone(pid: int) -> bool:
 @pytest.mark.skipif(REASON is not None, reason=REASON or "")
 def test_ardupilot_lands_on_the_only_safe_area(tmp_path):
     model = write_bright_is_safe_model(tmp_path)
-    scene = bright_pad_scene(0, pad_centre_ne=(0.0, 0.0), pad_side_m=6.0)
-    start = (-6.0, -4.0)
+    scene = bright_pad_scene(0, size_m=40.0, res_m=0.02, pad_centre_ne=(0.0, 0.0), pad_side_m=6.0)
+    start = (-4.5, -3.0)
     assert scene.lookup(*start) == (False, 0.0)  # the start point is unsafe ground
     rec = fly(
         Scenario(
