@@ -52,8 +52,9 @@ def test_ardupilot_lands_on_the_only_safe_area(tmp_path):
     assert rec["touchdown_safe"], rec["touchdown_ne"]
     assert rec["clearance_m"] > 0.5
     assert rec["chosen_point_safe"] and rec["horizontal_error_m"] < 1.0
-    assert rec["target_lost_count"] == 0, rec["autopilot_texts"]
     texts = rec["autopilot_texts"]
+    descent = [t for t in texts if t[0] >= rec["phases_s"]["land"]]
+    assert rec["target_lost_count"] == 0, (descent, rec["gaps_descent"])
     climb = [text for t, text in texts if t <= rec["phases_s"]["airborne"]]
     assert "PrecLand: Target Found" in climb and "PrecLand: Init Complete" in climb, texts
     assert "PrecLand: Target Lost" not in climb, texts

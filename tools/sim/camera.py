@@ -97,11 +97,61 @@ def render(
         borderMode=cv2.BORDER_CONSTANT,
         borderValue=0,
     )
+    img = _with_fine_detail(img, scene, pose, cam, size)
     if rng is not None and cam.noise_sigma > 0:
         noise = np.empty(img.shape, np.int16)
         cv2.randn(noise, 0, cam.noise_sigma)
         img = cv2.add(img, noise, dtype=cv2.CV_8U)
     return img, safe > 0
+
+
+DETAIL_CELL_M = 0.002  # a ground-anchored detail tile (2 mm cells, repeating every 0.5 m) for close views
+DETAIL_AMPLITUDE = 0.25  # relative brightness modulation
+
+
+def _detail_tile(n: int = 256) -> np.ndarray:
+    """A fixed seamless-enough gray tile in [1 - A, 1 + A] (multi-scale noise, wrapped)."""
+    rng = np.random.default_rng(12345)
+    tile = np.zeros((n, n), np.float32)
+    for cells, amp in ((8, 0.5), (32, 0.3), (128, 0.2)):
+        knots = rng.standard_normal((cells, cells)).astype(np.float32)
+        tile += (
+            amp
+            * cv2.resize(np.tile(knots, (3, 3)), (3 * n, 3 * n), interpolation=cv2.INTER_CUBIC)[
+                n : 2 * n, n : 2 * n
+            ]
+        )
+    tile /= max(1e-6, float(np.abs(tile).max()))
+    return 1.0 + DETAIL_AMPLITUDE * tile
+
+
+_TILE: list[np.ndarray] = []
+
+
+def _with_fine_detail(img: np.ndarray, scene: SimScene, pose: Pose, cam: CameraModel, size) -> np.ndarray:
+    """Modulate the view with a ground-anchored fine texture where the scene's own cells are coarser
+    than the camera's pixels (close to the ground the top-down image alone is upsampled blur, which
+    the frame gate rightly rejects; real ground has detail at every scale). Cheap: one more warp."""
+    gsd = -pose.down * 2.0 * np.tan(np.radians(cam.hfov_deg) / 2.0) / cam.width  # metres per pixel, nadir
+    if gsd >= scene.res_m:
+        return img
+    if not _TILE:
+        _TILE.append(_detail_tile())
+    tile = _TILE[0]
+    fine = SimScene(
+        "detail",
+        np.zeros((1, 1, 3), np.uint8),
+        np.zeros((1, 1), bool),
+        DETAIL_CELL_M,
+        north_max=0.0,
+        east_min=0.0,
+    )
+    fine.safe = np.zeros(tile.shape, bool)  # only its geometry is used
+    h = homography(fine, pose, cam)
+    mod = cv2.warpPerspective(tile, h, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    weight = float(np.clip((scene.res_m - gsd) / scene.res_m, 0.0, 1.0))  # fade in as pixels get finer
+    mod = 1.0 + weight * (mod - 1.0)
+    return np.clip(img.astype(np.float32) * mod[..., None], 0, 255).astype(np.uint8)
 
 
 def ground_point(pose: Pose, cam: CameraModel, u: float, v: float) -> tuple[float, float] | None:

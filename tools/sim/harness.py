@@ -37,6 +37,9 @@ ARDUPILOT_PARAMS = {
 }
 
 
+TOUCHDOWN_HEIGHT_M = 0.15  # local height (above the ground level taken at arming) that counts as down
+
+
 @dataclass
 class Scenario:
     scene: SimScene
@@ -202,15 +205,21 @@ def fly(sc: Scenario) -> dict:
         else:
             vehicle.set_mode("LAND")
         end = t_land + sc.land_timeout_s
+        t_touch = None  # touchdown: the first time the height is within TOUCHDOWN_HEIGHT_M of the ground
         while vehicle.tm.armed:
+            h = vehicle.height()
+            if t_touch is None and h is not None and h <= TOUCHDOWN_HEIGHT_M:
+                t_touch = time.monotonic()
             if time.monotonic() > end:
                 raise FlightError(f"not landed {sc.land_timeout_s:.0f} s after switching to land")
             if not sitl.alive():
                 raise FlightError("SITL exited during the landing")
             time.sleep(0.05)
-        t_down = time.monotonic()
+        t_disarm = time.monotonic()
+        t_down = t_touch or t_disarm  # the descent ends at touchdown; disarming follows about 2 s later
         p = vehicle.pose()
-        phases["disarmed"] = t_down - t0
+        phases["touchdown"] = t_down - t0
+        phases["disarmed"] = t_disarm - t0
         result.update(
             landing_metrics(
                 scene=sc.scene,
