@@ -30,6 +30,7 @@ def _gone(pid: int) -> bool:
     return False
 
 
+@pytest.mark.shared("sitl/arducopter")  # the prebuilt SITL of this workplace
 @pytest.mark.skipif(REASON is not None, reason=REASON or "")
 def test_ardupilot_lands_on_the_only_safe_area(tmp_path):
     model = write_bright_is_safe_model(tmp_path)

@@ -15,6 +15,7 @@ pytestmark = pytest.mark.slow
 REASON = missing_reason("px4")
 
 
+@pytest.mark.shared("px4/bin")  # the prebuilt SITL of this workplace
 @pytest.mark.skipif(REASON is not None, reason=REASON or "")
 def test_px4_precland_lands_on_the_only_safe_area(tmp_path):
     model = write_bright_is_safe_model(tmp_path)
