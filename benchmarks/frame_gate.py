@@ -106,8 +106,9 @@ def video_frames(path: Path, max_frames: int | None = None) -> list[tuple[float,
     return out
 
 
-def degenerate_frames(rng: np.random.Generator, w: int = 640, h: int = 480,
-                      base: np.ndarray | None = None) -> dict[str, np.ndarray]:
+def degenerate_frames(
+    rng: np.random.Generator, w: int = 640, h: int = 480, base: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
     """One of each kind of frame the gate must reject (`base`: a real frame to damage or blur)."""
     g = np.full((h, w, 3), 128, np.uint8)
     x = np.arange(w)[None, :, None]
@@ -182,8 +183,10 @@ def run_real(args: argparse.Namespace, cfg: FrameGateConfig) -> int:
     pct = 100 * rejected / max(total, 1)
     print(f"\nreal ground frames rejected: {rejected} of {total} = {pct:.2f} % (target < 1 %)")
     if water_total:
-        print(f"mostly-water views ({', '.join(sorted(WATER))}): {water_rejected} of {water_total} rejected "
-              "(a flat, quantised lake surface: not landable, rejecting it is on the safe side)")
+        print(
+            f"mostly-water views ({', '.join(sorted(WATER))}): {water_rejected} of {water_total} rejected "
+            "(a flat, quantised lake surface: not landable, rejecting it is on the safe side)"
+        )
     print()
     print("statistics of the real ground views (the water views left out):\n")
     print(percentiles_table(all_stats))
@@ -198,8 +201,10 @@ def run_real(args: argparse.Namespace, cfg: FrameGateConfig) -> int:
             if i == 0:
                 rows.append(f"| {kind} | {r or 'PASSED (gate miss)'} |")
     print("\n| degenerate frame | gate says |\n|---|---|\n" + "\n".join(rows))
-    print(f"\ndegenerate frames rejected: {bad_rejected} of {bad_total} "
-          f"= {100 * bad_rejected / bad_total:.2f} % (target 100 %)")
+    print(
+        f"\ndegenerate frames rejected: {bad_rejected} of {bad_total} "
+        f"= {100 * bad_rejected / bad_total:.2f} % (target 100 %)"
+    )
     return 0
 
 

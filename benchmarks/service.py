@@ -72,11 +72,15 @@ def main(argv: list[str] | None = None) -> int:
 
     solve_us = _median_ms(solve_and_encode, 2000) * 1e3
 
-    print(f"model {Path(args.model).name} input {list(backend.input.shape)} on {args.backend}, "
-          f"{args.repeats} repeats")
+    print(
+        f"model {Path(args.model).name} input {list(backend.input.shape)} on {args.backend}, "
+        f"{args.repeats} repeats"
+    )
     print(f"in-process invoke          median {direct:8.2f} ms")
-    print(f"isolated worker round trip median {isolated:8.2f} ms  (x{isolated / direct:.3f}, "
-          f"+{isolated - direct:.2f} ms)")
+    print(
+        f"isolated worker round trip median {isolated:8.2f} ms  (x{isolated / direct:.3f}, "
+        f"+{isolated - direct:.2f} ms)"
+    )
     print(f"worker start (spawn, open, warm-up)  {start_ms:8.0f} ms")
     print(f"pixel -> LANDING_TARGET (solve + encode) median {solve_us:.1f} us")
     return 0

@@ -332,8 +332,9 @@ def validate(cfg: Config) -> None:
     if cfg.model.max_restarts < 1:
         raise ConfigError(f"config key model.max_restarts: {cfg.model.max_restarts} must be >= 1")
     if not 1 <= cfg.mavlink.source_component <= 255 or not 0 <= cfg.mavlink.target_system <= 255:
-        raise ConfigError("config keys mavlink.source_component (1..255) / mavlink.target_system (0..255): "
-                          "out of range")
+        raise ConfigError(
+            "config keys mavlink.source_component (1..255) / mavlink.target_system (0..255): out of range"
+        )
 
 
 def _toml_value(v: Any) -> str:

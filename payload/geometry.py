@@ -114,8 +114,9 @@ def ray_to_pixel(intr: Intrinsics, ray: Sequence[float]) -> tuple[float, float]:
     if intr.distorted:
         import cv2
 
-        img, _ = cv2.projectPoints(r.reshape(1, 1, 3), np.zeros(3), np.zeros(3), intr.matrix,
-                                   np.array(intr.distortion))
+        img, _ = cv2.projectPoints(
+            r.reshape(1, 1, 3), np.zeros(3), np.zeros(3), intr.matrix, np.array(intr.distortion)
+        )
         return float(img[0, 0, 0]), float(img[0, 0, 1])
     return intr.fx * r[0] / r[2] + intr.cx, intr.fy * r[1] / r[2] + intr.cy
 

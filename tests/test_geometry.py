@@ -153,9 +153,14 @@ def test_quaternion_known_values():
 
 @settings(max_examples=300, deadline=None)
 @given(
-    u=st.floats(0, 639), v=st.floats(0, 479),
-    g_roll=st.floats(-0.3, 0.3), g_pitch=st.floats(-1.57, -1.0), g_yaw=st.floats(-0.5, 0.5),
-    roll=st.floats(-0.4, 0.4), pitch=st.floats(-0.4, 0.4), yaw=YAW,
+    u=st.floats(0, 639),
+    v=st.floats(0, 479),
+    g_roll=st.floats(-0.3, 0.3),
+    g_pitch=st.floats(-1.57, -1.0),
+    g_yaw=st.floats(-0.5, 0.5),
+    roll=st.floats(-0.4, 0.4),
+    pitch=st.floats(-0.4, 0.4),
+    yaw=YAW,
 )
 def test_pixel_to_angles_round_trip_through_body_and_frames(u, v, g_roll, g_pitch, g_yaw, roll, pitch, yaw):
     intr = _intr()
@@ -177,7 +182,8 @@ def test_pixel_to_angles_round_trip_through_body_and_frames(u, v, g_roll, g_pitc
     r_l = g.body_to_local_frd(r_b, roll, pitch)
     np.testing.assert_allclose(g.local_frd_to_body(r_l, roll, pitch), r_b, atol=1e-9)
     np.testing.assert_allclose(g.rot_z(yaw) @ r_l, g.body_to_ned(r_b, roll, pitch, yaw), atol=1e-9)
-    np.testing.assert_allclose(g.ned_to_body(g.body_to_ned(r_b, roll, pitch, yaw), roll, pitch, yaw), r_b,
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        g.ned_to_body(g.body_to_ned(r_b, roll, pitch, yaw), roll, pitch, yaw), r_b, atol=1e-9
+    )
     # LOCAL_FRD straight from the gimbal agrees with levelling the body ray
     np.testing.assert_allclose(g.local_frd_from_gimbal(g_roll, g_pitch, g_yaw) @ r_m, r_l, atol=1e-9)

@@ -14,8 +14,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--default", action="store_true", help="print the commented default configuration")
     g.add_argument("--check", metavar="FILE", help="validate FILE (with any --set overrides) and report")
-    p.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
-                   help="override one key (repeatable); checked with --check")
+    p.add_argument(
+        "--set",
+        metavar="SECTION.KEY=VALUE",
+        action="append",
+        default=[],
+        help="override one key (repeatable); checked with --check",
+    )
 
 
 def main(args: argparse.Namespace) -> int:

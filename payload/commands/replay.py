@@ -130,8 +130,11 @@ def main(args: argparse.Namespace) -> int:
             saved = [f"{flag} {path}" for flag, path in outputs if path]
             print(
                 f"payload replay: interrupted after {exc.summary['frames']} frames"
-                + (f"; {' and '.join(saved)} {'hold' if len(saved) > 1 else 'holds'} those frames"
-                   if saved else ""),
+                + (
+                    f"; {' and '.join(saved)} {'hold' if len(saved) > 1 else 'holds'} those frames"
+                    if saved
+                    else ""
+                ),
                 file=sys.stderr,
             )
             return 130
@@ -177,7 +180,10 @@ def replay(
 
     def on_result(item: FrameItem, result: InferenceResult) -> None:
         d = perception.decide(
-            result, item.timestamp, item.frame.shape, preprocess_ms=item.timings_ms["preprocess"],
+            result,
+            item.timestamp,
+            item.frame.shape,
+            preprocess_ms=item.timings_ms["preprocess"],
             frame=item.frame,
         )
         timings = dict(item.timings_ms)

@@ -24,17 +24,30 @@ DESCRIPTION = (
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The `payload run` options."""
     p.add_argument("--config", metavar="FILE", help="TOML configuration (see `payload config --default`)")
-    p.add_argument("--source", metavar="SRC", help="camera.source: /dev/video0, 0, rtsp://..., a GStreamer "
-                   "pipeline (with '!'), picamera2, stream:HOST:PORT (a local frame stream), or a video file")
+    p.add_argument(
+        "--source",
+        metavar="SRC",
+        help="camera.source: /dev/video0, 0, rtsp://..., a GStreamer "
+        "pipeline (with '!'), picamera2, stream:HOST:PORT (a local frame stream), or a video file",
+    )
     p.add_argument("--loop", action="store_true", help="camera.loop: loop a video file")
-    p.add_argument("--mavlink", metavar="CONN", help="mavlink.connection: /dev/ttyAMA0:921600, "
-                   "udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT")
+    p.add_argument(
+        "--mavlink",
+        metavar="CONN",
+        help="mavlink.connection: /dev/ttyAMA0:921600, udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT",
+    )
     p.add_argument("--backend", metavar="B", help="model.backend: auto, edgetpu, litert or numpy")
     p.add_argument("--model", metavar="M", help="model.path: the .tflite to run")
-    p.add_argument("--status-file", metavar="FILE",
-                   help="service.status_file: JSON status written periodically")
-    p.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
-                   help="override any config key (repeatable)")
+    p.add_argument(
+        "--status-file", metavar="FILE", help="service.status_file: JSON status written periodically"
+    )
+    p.add_argument(
+        "--set",
+        metavar="SECTION.KEY=VALUE",
+        action="append",
+        default=[],
+        help="override any config key (repeatable)",
+    )
 
 
 def build_config(args: argparse.Namespace) -> Config:

@@ -92,8 +92,11 @@ def validate_video(
     declared = reader.info.frame_count
     if 0 < frames[0] < declared and (max_frames is None or frames[0] < max_frames):
         progress.close()
-        print(f"warning: video {entry.video} ended after {frames[0]} of the {declared} frames its header "
-              "declares (truncated or corrupt?); its prediction covers the frames read", file=sys.stderr)
+        print(
+            f"warning: video {entry.video} ended after {frames[0]} of the {declared} frames its header "
+            "declares (truncated or corrupt?); its prediction covers the frames read",
+            file=sys.stderr,
+        )
     return VideoResult(entry, frames[0], prediction[0], sweep.predictions())
 
 
@@ -209,6 +212,7 @@ def write_csv(path: Path, results: list[VideoResult]) -> None:
 def to_json(results: list[VideoResult], failures: list[dict[str, str]], acc: dict, table: dict,
             model: str) -> dict[str, Any]:  # fmt: skip
     """The whole validation (videos, failures, accuracy, tables) as one JSON-ready dict."""
+
     def finite(x: float) -> float | None:
         return None if math.isnan(x) else x
 

@@ -97,8 +97,12 @@ class MavLink:
         device, kwargs = self.spec.pymavlink_args()
         try:
             conn = mavutil.mavlink_connection(
-                device, source_system=self.system_id, source_component=self.source_component,
-                dialect="ardupilotmega", autoreconnect=False, **kwargs,
+                device,
+                source_system=self.system_id,
+                source_component=self.source_component,
+                dialect="ardupilotmega",
+                autoreconnect=False,
+                **kwargs,
             )
         except Exception as exc:  # serial.SerialException, OSError, socket errors: all mean "not now"
             self._set_state("down", f"cannot open {self.spec}: {exc}")

@@ -12,8 +12,11 @@ from collections.abc import Sequence
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 COMPID_ONBOARD_COMPUTER = mav.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
-FRAMES = {"BODY_FRD": mav.MAV_FRAME_BODY_FRD, "LOCAL_FRD": mav.MAV_FRAME_LOCAL_FRD,
-          "LOCAL_NED": mav.MAV_FRAME_LOCAL_NED}
+FRAMES = {
+    "BODY_FRD": mav.MAV_FRAME_BODY_FRD,
+    "LOCAL_FRD": mav.MAV_FRAME_LOCAL_FRD,
+    "LOCAL_NED": mav.MAV_FRAME_LOCAL_NED,
+}
 STATUSTEXT_MAX = 50
 STATUS_PREFIX = "PLD: "
 
@@ -69,9 +72,20 @@ def landing_target_angles(
     if not (math.isfinite(distance) and distance >= 0):
         raise ValueError("LANDING_TARGET distance must be finite and >= 0")
     return mav.MAVLink_landing_target_message(
-        time_usec=_check_time(time_usec), target_num=0, frame=FRAMES[frame], angle_x=float(angle_x),
-        angle_y=float(angle_y), distance=float(distance), size_x=0.0, size_y=0.0, x=0.0, y=0.0, z=0.0,
-        q=(1.0, 0.0, 0.0, 0.0), type=mav.LANDING_TARGET_TYPE_VISION_OTHER, position_valid=0,
+        time_usec=_check_time(time_usec),
+        target_num=0,
+        frame=FRAMES[frame],
+        angle_x=float(angle_x),
+        angle_y=float(angle_y),
+        distance=float(distance),
+        size_x=0.0,
+        size_y=0.0,
+        x=0.0,
+        y=0.0,
+        z=0.0,
+        q=(1.0, 0.0, 0.0, 0.0),
+        type=mav.LANDING_TARGET_TYPE_VISION_OTHER,
+        position_valid=0,
     )
 
 
@@ -85,9 +99,20 @@ def landing_target_local_ned(
     if x == 0.0 and y == 0.0 and z == 0.0:
         raise ValueError("refusing a zero LANDING_TARGET position")
     return mav.MAVLink_landing_target_message(
-        time_usec=_check_time(time_usec), target_num=0, frame=mav.MAV_FRAME_LOCAL_NED, angle_x=float(angle_x),
-        angle_y=float(angle_y), distance=float(distance), size_x=0.0, size_y=0.0, x=x, y=y, z=z,
-        q=(1.0, 0.0, 0.0, 0.0), type=mav.LANDING_TARGET_TYPE_VISION_OTHER, position_valid=1,
+        time_usec=_check_time(time_usec),
+        target_num=0,
+        frame=mav.MAV_FRAME_LOCAL_NED,
+        angle_x=float(angle_x),
+        angle_y=float(angle_y),
+        distance=float(distance),
+        size_x=0.0,
+        size_y=0.0,
+        x=x,
+        y=y,
+        z=z,
+        q=(1.0, 0.0, 0.0, 0.0),
+        type=mav.LANDING_TARGET_TYPE_VISION_OTHER,
+        position_valid=1,
     )
 
 
@@ -96,8 +121,17 @@ def set_message_interval(
 ) -> mav.MAVLink_command_long_message:
     """COMMAND_LONG MAV_CMD_SET_MESSAGE_INTERVAL (param1 message id, param2 interval in us, -1 off)."""
     return mav.MAVLink_command_long_message(
-        target_system, target_component, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-        float(message_id), float(interval_us), 0, 0, 0, 0, 0,
+        target_system,
+        target_component,
+        mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+        0,
+        float(message_id),
+        float(interval_us),
+        0,
+        0,
+        0,
+        0,
+        0,
     )
 
 

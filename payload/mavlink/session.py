@@ -30,8 +30,13 @@ TIMESYNC_PERIOD_S = 1.0
 BOOT_MS_MESSAGES = ("ATTITUDE", "GLOBAL_POSITION_INT", "SYSTEM_TIME", "LOCAL_POSITION_NED")
 # Who may tell us what: the vehicle's state and its rangefinder come from the autopilot's own
 # component only; a gimbal's attitude from the autopilot (its mount driver) or a gimbal component.
-VEHICLE_STATE_MESSAGES = ("ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "DISTANCE_SENSOR",
-                          "MOUNT_STATUS")
+VEHICLE_STATE_MESSAGES = (
+    "ATTITUDE",
+    "GLOBAL_POSITION_INT",
+    "LOCAL_POSITION_NED",
+    "DISTANCE_SENSOR",
+    "MOUNT_STATUS",
+)
 GIMBAL_MESSAGES = ("GIMBAL_DEVICE_ATTITUDE_STATUS",)
 GIMBAL_COMPONENTS = frozenset({154, 171, 172, 173, 174, 175})  # MAV_COMP_ID_GIMBAL, GIMBAL2..6
 RX_QUEUE = 1000
@@ -78,8 +83,10 @@ class MavlinkSession:
         """Open the link (its reader thread hands messages to the loop through `threadsafe`)."""
         self._rx = asyncio.Queue(maxsize=RX_QUEUE)
         self.link = MavLink(
-            spec, lambda m: threadsafe(self._rx_put, m),
-            source_component=self.cfg.source_component, system_id=self.cfg.target_system,
+            spec,
+            lambda m: threadsafe(self._rx_put, m),
+            source_component=self.cfg.source_component,
+            system_id=self.cfg.target_system,
             on_state=lambda s, d: threadsafe(self._on_link_state, s, d),
         )
         self.link.start()
@@ -97,8 +104,12 @@ class MavlinkSession:
     def link_up(self, now_s: float | None = None) -> bool:
         """The link is open and the autopilot's heartbeat is fresh."""
         age = self.reboot.heartbeat_age(time.monotonic() if now_s is None else now_s)
-        return self.link is not None and self.link.state == "open" and age is not None \
+        return (
+            self.link is not None
+            and self.link.state == "open"
+            and age is not None
             and age <= HEARTBEAT_TIMEOUT_S
+        )
 
     def link_state(self) -> str:
         """none | closed | down | waiting | up | lost (for health)."""
@@ -154,8 +165,11 @@ class MavlinkSession:
             elif first:
                 self._request_intervals("autopilot found")
             return
-        if kind in BOOT_MS_MESSAGES and msg.get_srcComponent() == link.target_component \
-                and self.reboot.on_time_boot_ms(int(msg.time_boot_ms)):
+        if (
+            kind in BOOT_MS_MESSAGES
+            and msg.get_srcComponent() == link.target_component
+            and self.reboot.on_time_boot_ms(int(msg.time_boot_ms))
+        ):
             self._on_reboot("rebooted (time_boot_ms went backwards)")
         if kind == "COMMAND_ACK" and msg.command == mm.mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             if msg.result == mm.mav.MAV_RESULT_ACCEPTED:

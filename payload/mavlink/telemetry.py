@@ -96,8 +96,12 @@ class Telemetry:
                 self._gimbal(Gimbal(*rpy, False, rx_ns))
         elif kind == "DISTANCE_SENSOR":
             invalid = getattr(msg, "signal_quality", 0) == SIGNAL_QUALITY_INVALID
-            if msg.orientation == ROTATION_PITCH_270 and not invalid and msg.min_distance <= \
-                    msg.current_distance <= msg.max_distance and msg.current_distance > 0:
+            if (
+                msg.orientation == ROTATION_PITCH_270
+                and not invalid
+                and msg.min_distance <= msg.current_distance <= msg.max_distance
+                and msg.current_distance > 0
+            ):
                 h = msg.current_distance / 100.0
                 if self._plausible_height(h):
                     self.rangefinder = Scalar(h, rx_ns)

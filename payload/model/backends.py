@@ -211,9 +211,7 @@ class LiteRTBackend(Backend):
         outs = self._interp.get_output_details()
         self._out_index = [d["index"] for d in outs]
         names = unique_names((d["name"], d["index"]) for d in outs)
-        self.outputs = [
-            _spec_from_details(d, name) for d, name in zip(outs, names, strict=True)
-        ]
+        self.outputs = [_spec_from_details(d, name) for d, name in zip(outs, names, strict=True)]
 
     def infer(self, frame: np.ndarray) -> InferenceResult:
         """Run one frame through the LiteRT interpreter."""
@@ -382,8 +380,7 @@ def _open_auto(path: Path, *, threads: int, device: str, resolver: str) -> Backe
             continue
         notes = [f"{n} not used: {e}" for n, e in reasons]
         backend.notes = notes
-        log.info("backend auto: running %s%s", backend.detail or name,
-                 "".join(f"; {n}" for n in notes))
+        log.info("backend auto: running %s%s", backend.detail or name, "".join(f"; {n}" for n in notes))
         return backend
     summary = "; ".join(f"{n}: {e}" for n, e in reasons)
     if any(isinstance(e, ModelError) for _, e in reasons):

@@ -194,9 +194,7 @@ class Executor:
         """Every non-constant tensor of the last run by index (preserve_all=True only)."""
         if not self.preserve_all:
             raise RuntimeError("Executor(preserve_all=False) keeps no intermediates")
-        return {
-            i: v for i, v in enumerate(self._slots) if v is not None and not self._constant[i]
-        }
+        return {i: v for i, v in enumerate(self._slots) if v is not None and not self._constant[i]}
 
     def profile_table(self) -> list[tuple[str, float]]:
         """(op label, ms of the last run) in op order; needs profile=True."""

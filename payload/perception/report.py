@@ -10,7 +10,16 @@ import numpy as np
 from payload.perception.pipeline import FrameDecision
 
 STAGES = (
-    "decode", "preprocess", "infer", "gate", "postprocess", "e1", "e2", "verdict", "landing", "annotate",
+    "decode",
+    "preprocess",
+    "infer",
+    "gate",
+    "postprocess",
+    "e1",
+    "e2",
+    "verdict",
+    "landing",
+    "annotate",
 )
 
 

@@ -63,8 +63,13 @@ class Service:
         self.health = hl.Health()
         self.announcer = Announcer(cfg.service.statustext_min_interval_s)
         heights = (cfg.limits.min_height_m, cfg.limits.max_height_m)
-        self.session = MavlinkSession(cfg.mavlink, self.announcer, self._system_state, clock_ns=clock_ns,
-                                      telemetry=Telemetry(height_range_m=heights))
+        self.session = MavlinkSession(
+            cfg.mavlink,
+            self.announcer,
+            self._system_state,
+            clock_ns=clock_ns,
+            telemetry=Telemetry(height_range_m=heights),
+        )
         self.policy = DecisionPolicy(cfg, self.session.telemetry, self.announcer)
         self.spec = parse_connection(cfg.mavlink.connection) if cfg.mavlink.connection else None
         self.capture: CaptureThread | None = None
@@ -121,8 +126,12 @@ class Service:
             if self.supervisor is not None:
                 self.health.backend = self.supervisor.backend_name
             if self.supervisor is not None and self.supervisor.level > 0:
-                self.announcer.update("backend", f"fallback-{self.health.backend}", mm.SEVERITY["error"],
-                                      f"backend fallback to {self.health.backend}")
+                self.announcer.update(
+                    "backend",
+                    f"fallback-{self.health.backend}",
+                    mm.SEVERITY["error"],
+                    f"backend fallback to {self.health.backend}",
+                )
             return
         log.warning("inference: %s", detail)
         if kind == "fallback":
@@ -147,8 +156,9 @@ class Service:
                 # a restarted worker with the same input keeps the E2 history: forgetting recent unsafe
                 # pixels would make the first frames after a crash look safer than they are
                 if self.perception is None or getattr(self.perception, "input_spec", None) != sup.input:
-                    self.perception = self.perception_factory(self.meta, self.cfg.perception, sup.input,
-                                                              self.cfg.frame_gate)
+                    self.perception = self.perception_factory(
+                        self.meta, self.cfg.perception, sup.input, self.cfg.frame_gate
+                    )
                 self._perception_gen = sup.generation
             perception = self.perception
             try:
@@ -281,7 +291,9 @@ class Service:
         misc_pool = ThreadPoolExecutor(1, thread_name_prefix="health")
         cfg = self.cfg
         self.supervisor = InferenceSupervisor(
-            self.recipes, watchdog_s=cfg.model.watchdog_s, max_restarts=cfg.model.max_restarts,
+            self.recipes,
+            watchdog_s=cfg.model.watchdog_s,
+            max_restarts=cfg.model.max_restarts,
             on_event=lambda k, d: self._threadsafe(self._on_inference_event, k, d),
         )
         tasks = [
@@ -302,14 +314,16 @@ class Service:
             cfg.camera.source,
             lambda f: self._threadsafe(self._on_frame, f),
             lambda s, d: self._threadsafe(self._on_camera, s, d),
-            opener=self.source_opener, loop=cfg.camera.loop,
+            opener=self.source_opener,
+            loop=cfg.camera.loop,
         )
         if self.source_opener is None:
             from payload.service.capture import open_source
 
             c = cfg.camera
-            self.capture.opener = lambda: open_source(c.source, loop=c.loop, width=c.width, height=c.height,
-                                                      fps=c.fps)
+            self.capture.opener = lambda: open_source(
+                c.source, loop=c.loop, width=c.width, height=c.height, fps=c.fps
+            )
         self.capture.start()
         wd = sdnotify.watchdog_interval_s()
         if wd:
@@ -342,4 +356,3 @@ class Service:
         for p in pools:
             p.shutdown(wait=False, cancel_futures=True)
         log.info("service: stopped in %.2f s", time.monotonic() - t0)
-

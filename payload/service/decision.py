@@ -83,8 +83,16 @@ class DecisionPolicy:
         elif m > 0 and height is None:
             reason = "min_clearance_m set but no height known"
         else:
-            target, reason = solve_target(decision.landing_px, intr, self.cfg.camera, self.cfg.mavlink,
-                                          self.telemetry, frame.t_ns, now_ns, self.cfg.limits)
+            target, reason = solve_target(
+                decision.landing_px,
+                intr,
+                self.cfg.camera,
+                self.cfg.mavlink,
+                self.telemetry,
+                frame.t_ns,
+                now_ns,
+                self.cfg.limits,
+            )
         if target is None:
             self._no_target(reason, decision.landing_px is None and not decision.gate_reason)
             return None

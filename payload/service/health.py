@@ -122,6 +122,7 @@ def _r(v: float | None) -> float | None:
 
 def status_line(s: dict[str, Any]) -> str:
     """The periodic one-line status for the journal."""
+
     def f(v: Any, unit: str = "") -> str:
         return "-" if v is None else f"{v}{unit}"
 
@@ -165,9 +166,16 @@ def parse_throttled(text: str) -> int | None:
         return None
 
 
-THROTTLE_BITS = {0: "under-voltage", 1: "arm-freq-capped", 2: "throttled", 3: "soft-temp-limit",
-                 16: "under-voltage-occurred", 17: "freq-capped-occurred", 18: "throttled-occurred",
-                 19: "soft-temp-limit-occurred"}
+THROTTLE_BITS = {
+    0: "under-voltage",
+    1: "arm-freq-capped",
+    2: "throttled",
+    3: "soft-temp-limit",
+    16: "under-voltage-occurred",
+    17: "freq-capped-occurred",
+    18: "throttled-occurred",
+    19: "soft-temp-limit-occurred",
+}
 
 
 def throttle_flags(bits: int) -> list[str]:

@@ -171,8 +171,12 @@ class InferenceSupervisor:
         if wait > 0 and self._closed.wait(wait):
             return False
         parent, child = self._ctx.Pipe()
-        proc = self._ctx.Process(target=_worker_main, args=(self.recipe, child), daemon=True,
-                                 name=f"payload-infer-{self.recipe.label}")
+        proc = self._ctx.Process(
+            target=_worker_main,
+            args=(self.recipe, child),
+            daemon=True,
+            name=f"payload-infer-{self.recipe.label}",
+        )
         try:
             proc.start()
         except Exception as exc:
@@ -190,8 +194,11 @@ class InferenceSupervisor:
         # a slow CPU fallback must not trip a watchdog sized for the Edge TPU
         self.invoke_timeout_s = max(self.watchdog_s, WARMUP_FACTOR * warm_s)
         self.generation += 1
-        self.on_event("ready", f"backend {self.backend_name} ready (pid {proc.pid}, warm-up invoke "
-                               f"{warm_s * 1e3:.0f} ms, watchdog {self.invoke_timeout_s:g} s)")
+        self.on_event(
+            "ready",
+            f"backend {self.backend_name} ready (pid {proc.pid}, warm-up invoke "
+            f"{warm_s * 1e3:.0f} ms, watchdog {self.invoke_timeout_s:g} s)",
+        )
         return True
 
     def _wait(self, timeout: float) -> tuple | None:
@@ -238,8 +245,10 @@ class InferenceSupervisor:
             self.failures = 0
             self._delay = self.backoff_s[0]
             self._retry_at = 0.0
-            self.on_event("fallback", f"{why}; {self.max_restarts} failures on {old}: "
-                                      f"falling back to {self.recipe.label}")
+            self.on_event(
+                "fallback",
+                f"{why}; {self.max_restarts} failures on {old}: falling back to {self.recipe.label}",
+            )
             return
         self._retry_at = time.monotonic() + self._delay
         self.on_event("restart", f"{why}; restarting in {self._delay:.1f} s")
@@ -263,8 +272,11 @@ class InferenceSupervisor:
             stuck = self._timed_out
             proc = self._proc
             self._kill()
-            why = (f"invoke stuck > {self.invoke_timeout_s:g} s (watchdog)"
-                   if stuck else f"worker died (exit {proc.exitcode if proc else None})")
+            why = (
+                f"invoke stuck > {self.invoke_timeout_s:g} s (watchdog)"
+                if stuck
+                else f"worker died (exit {proc.exitcode if proc else None})"
+            )
             self._failed(why)
             return None
         if reply[0] in ("ok", "raw"):

@@ -31,7 +31,7 @@ MAX_SIDE = 8192
 
 def parse_stream_address(spec: str) -> tuple[str, int] | str:
     """("host", port) for `stream:HOST:PORT`, the path for `stream:/path`; ValueError otherwise."""
-    rest = spec.strip()[len("stream:"):]
+    rest = spec.strip()[len("stream:") :]
     if rest.startswith("/"):
         return rest
     host, sep, port = rest.rpartition(":")

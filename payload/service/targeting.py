@@ -124,6 +124,12 @@ def _angle_deg(a: np.ndarray | tuple[float, ...], b: np.ndarray | tuple[float, .
 def intrinsics_for(cam: CameraConfig, width: int, height: int) -> g.Intrinsics:
     """Camera intrinsics from the config for a source frame of `width` x `height`."""
     return g.make_intrinsics(
-        width, height, fx=cam.fx, fy=cam.fy, cx=cam.cx, cy=cam.cy, hfov_deg=cam.hfov_deg,
+        width,
+        height,
+        fx=cam.fx,
+        fy=cam.fy,
+        cx=cam.cx,
+        cy=cam.cy,
+        hfov_deg=cam.hfov_deg,
         distortion=cam.distortion,
     )

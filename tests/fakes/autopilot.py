@@ -48,8 +48,9 @@ class SimAutopilot:
         self._thread = threading.Thread(target=self._run, daemon=True, name="sim-fc")
 
     def _open(self) -> None:
-        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.port}", source_system=1,
-                                               source_component=1, dialect="ardupilotmega")
+        self.conn = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{self.port}", source_system=1, source_component=1, dialect="ardupilotmega"
+        )
         self.heard = False
 
     def __enter__(self) -> SimAutopilot:
@@ -82,8 +83,9 @@ class SimAutopilot:
     def of_type(self, kind: str, since: float = 0.0) -> list[Received]:
         return [r for r in list(self.received) if r.msg.get_type() == kind and r.t >= since]
 
-    def wait_for(self, kind: str, count: int = 1, timeout: float = 10.0, since: float = 0.0,
-                 cond: Any = None) -> list[Received]:
+    def wait_for(
+        self, kind: str, count: int = 1, timeout: float = 10.0, since: float = 0.0, cond: Any = None
+    ) -> list[Received]:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             got = [r for r in self.of_type(kind, since) if cond is None or cond(r.msg)]
@@ -128,24 +130,38 @@ class SimAutopilot:
             now = time.monotonic()
             if self.heard:
                 if self.heartbeats_on and now >= next_hb:
-                    self._send(mav.MAVLink_heartbeat_message(
-                        mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, mav.MAV_STATE_ACTIVE, 3
-                    ))
+                    self._send(
+                        mav.MAVLink_heartbeat_message(
+                            mav.MAV_TYPE_QUADROTOR,
+                            mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                            0,
+                            0,
+                            mav.MAV_STATE_ACTIVE,
+                            3,
+                        )
+                    )
                     next_hb = now + 1.0
                 if now >= next_att:
                     r, p, y = self.attitude
                     self._send(mav.MAVLink_attitude_message(self.boot_ms(), r, p, y, 0, 0, 0))
                     next_att = now + 0.02
                 if now >= next_slow:
-                    self._send(mav.MAVLink_distance_sensor_message(self.boot_ms(), 20, 4000,
-                                                                   int(self.height_m * 100), 0, 0, 25, 0))
-                    self._send(mav.MAVLink_global_position_int_message(self.boot_ms(), 0, 0, 0,
-                                                                       int(self.height_m * 1000), 0, 0, 0, 0))
+                    self._send(
+                        mav.MAVLink_distance_sensor_message(
+                            self.boot_ms(), 20, 4000, int(self.height_m * 100), 0, 0, 25, 0
+                        )
+                    )
+                    self._send(
+                        mav.MAVLink_global_position_int_message(
+                            self.boot_ms(), 0, 0, 0, int(self.height_m * 1000), 0, 0, 0, 0
+                        )
+                    )
                     if self.gimbal_pitch_deg is not None:  # horizon-stabilised, yaw in the vehicle frame
                         half = math.radians(self.gimbal_pitch_deg) / 2
                         q = (math.cos(half), 0.0, math.sin(half), 0.0)
                         msg = mav.MAVLink_gimbal_device_attitude_status_message(
-                            0, 0, self.boot_ms(), 64, q, 0, 0, 0, 0)
+                            0, 0, self.boot_ms(), 64, q, 0, 0, 0, 0
+                        )
                         self._send_as(msg, 154)  # from the gimbal's own component id
                     next_slow = now + 0.1
                 if now >= next_ts:

@@ -197,7 +197,7 @@ def test_info_on_mutated_models_never_crashes(edits):
 
 
 def test_bad_file_errors_name_the_file(capsys, tmp_path):
-    """"model file is empty" alone does not say which file; a folder is not "no such file"."""
+    """ "model file is empty" alone does not say which file; a folder is not "no such file"."""
     bad = tmp_path / "bad.tflite"
     bad.write_bytes(b"")
     code, _, err = run(capsys, "info", str(bad))

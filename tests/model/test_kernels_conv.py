@@ -251,8 +251,14 @@ def test_conv_with_multipliers_above_one_takes_the_mbqm_fast_path_exactly():
             TensorSpec("b", (co,), "int32", [s_in * v for v in w_scale], 0, 0, rng.integers(-50, 50, co)),
         ],
         [TensorSpec("y", (1, h, w, co), "int8", s_out, 2)],
-        dict(padding="SAME", stride_h=1, stride_w=1, dilation_h_factor=1, dilation_w_factor=1,
-             fused_activation_function="NONE"),
+        dict(
+            padding="SAME",
+            stride_h=1,
+            stride_w=1,
+            dilation_h_factor=1,
+            dilation_w_factor=1,
+            fused_activation_function="NONE",
+        ),
         version=3,
     )
     shifts = [quantize_multiplier(float(np.float32(s_in) * np.float32(v)) / s_out)[1] for v in w_scale]

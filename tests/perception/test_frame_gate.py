@@ -57,9 +57,23 @@ def test_without_the_gate_an_all_safe_model_calls_a_black_frame_safe():
     assert d.square_safe and d.landing_px is not None
 
 
-@pytest.mark.parametrize("kind", ["black", "near-black", "white", "grey", "grey+noise", "v-stripes",
-                                  "h-stripes", "noise", "blurred", "blurred-mild", "half-decoded",
-                                  "flat-blocks"])
+@pytest.mark.parametrize(
+    "kind",
+    [
+        "black",
+        "near-black",
+        "white",
+        "grey",
+        "grey+noise",
+        "v-stripes",
+        "h-stripes",
+        "noise",
+        "blurred",
+        "blurred-mild",
+        "half-decoded",
+        "flat-blocks",
+    ],
+)
 def test_a_degenerate_frame_is_unsafe_with_no_landing_pixel(kind):
     base = sample_frames(1)[0]
     frame = degenerate_frames(np.random.default_rng(1), base=base)[kind]
@@ -107,8 +121,10 @@ def test_a_frame_size_change_is_rejected_once():
     frames = sample_frames(3)
     p = perception()
     small = cv2.resize(frames[1], (320, 240))
-    got = [p.decide(all_safe(), i, f.shape, frame=f).gate_reason
-           for i, f in enumerate([frames[0], small, cv2.resize(frames[2], (320, 240))])]
+    got = [
+        p.decide(all_safe(), i, f.shape, frame=f).gate_reason
+        for i, f in enumerate([frames[0], small, cv2.resize(frames[2], (320, 240))])
+    ]
     assert got == ["", "frame size changed", ""]
 
 
@@ -189,9 +205,17 @@ def test_replay_of_a_degenerate_video_with_an_all_safe_model_is_unsafe(tmp_path,
     assert out_video.stat().st_size > 0
 
 
-@pytest.mark.parametrize("key,value", [("frame_gate.max_dark_fraction", "1.5"), ("frame_gate.frozen_s", "-1"),
-                                       ("frame_gate.dark_level", "250"), ("limits.max_off_nadir_deg", "95"),
-                                       ("limits.min_height_m", "0"), ("camera.latency_ms", "-5")])
+@pytest.mark.parametrize(
+    "key,value",
+    [
+        ("frame_gate.max_dark_fraction", "1.5"),
+        ("frame_gate.frozen_s", "-1"),
+        ("frame_gate.dark_level", "250"),
+        ("limits.max_off_nadir_deg", "95"),
+        ("limits.min_height_m", "0"),
+        ("camera.latency_ms", "-5"),
+    ],
+)
 def test_bad_gate_and_limit_values_are_config_errors_naming_the_key(key, value):
     from payload.config import load_config
     from payload.errors import ConfigError

@@ -252,6 +252,8 @@ def test_paper_table_puts_model_metrics_beside_v1_v2():
     text = format_paper_table({"test_accuracy": 0.9, "test_loss": 0.25}, summary, "E1+E2")
     ours, paper = text.splitlines()[1:3]
     assert ours.split()[2:] == ["-", "0.900", "-", "0.250", "0.500", "0.750"]
-    assert paper.split()[1:] == [f"{PAPER_RESULTS[k]:.3f}" for k in
-                                 ("train_accuracy", "test_accuracy", "train_loss", "test_loss", "v1", "v2")]
+    assert paper.split()[1:] == [
+        f"{PAPER_RESULTS[k]:.3f}"
+        for k in ("train_accuracy", "test_accuracy", "train_loss", "test_loss", "v1", "v2")
+    ]
     assert "E1+E2" in text.splitlines()[-1]

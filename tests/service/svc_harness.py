@@ -31,16 +31,18 @@ def make_config(port: int, **overrides: Any) -> Config:
 
 
 @contextlib.contextmanager
-def running(cfg: Config, *, recipes: list | None = None, source: Any = None, meta: Any = META,
-            **extra: Any) -> Iterator[Service]:
+def running(
+    cfg: Config, *, recipes: list | None = None, source: Any = None, meta: Any = META, **extra: Any
+) -> Iterator[Service]:
     """Run a Service on its own thread and event loop; stop it (and check it stopped) on exit."""
     kw: dict[str, Any] = dict(extra)
     if source is not None:
         kw["source_opener"] = lambda: source
     svc = Service(cfg, recipes=recipes or [FakeRecipe()], meta=meta, **kw)
     result: list[int] = []
-    th = threading.Thread(target=lambda: result.append(asyncio.run(svc.run(install_signals=False))),
-                          daemon=True, name="service")
+    th = threading.Thread(
+        target=lambda: result.append(asyncio.run(svc.run(install_signals=False))), daemon=True, name="service"
+    )
     th.start()
     deadline = time.monotonic() + 5
     while svc._loop is None and time.monotonic() < deadline:

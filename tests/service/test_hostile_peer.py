@@ -38,10 +38,13 @@ def _hostile(fc, stop: threading.Event, gimbal: dict) -> None:
         fc._send(mav.MAVLink_attitude_message(t, math.nan, math.inf, 0.0, 0, 0, 0))
         fc._send(mav.MAVLink_global_position_int_message(t, 0, 0, 0, 2**31 - 1, 0, 0, 0, 0))
         fc._send_as(mav.MAVLink_distance_sensor_message(t, 20, 60000, 60000, 0, 0, 25, 0), 200)  # spoofed
-        fc._send_as(mav.MAVLink_gimbal_device_attitude_status_message(0, 0, t, 64, gimbal_q, 0, 0, 0, 0),
-                    154)
-        fc._send_as(mav.MAVLink_gimbal_device_attitude_status_message(
-            0, 0, t, 64, (math.nan, 0.0, 0.0, 0.0), 0, 0, 0, 0), 154)
+        fc._send_as(mav.MAVLink_gimbal_device_attitude_status_message(0, 0, t, 64, gimbal_q, 0, 0, 0, 0), 154)
+        fc._send_as(
+            mav.MAVLink_gimbal_device_attitude_status_message(
+                0, 0, t, 64, (math.nan, 0.0, 0.0, 0.0), 0, 0, 0, 0
+            ),
+            154,
+        )
         fc._send(mav.MAVLink_timesync_message(2**62, 12345))  # a wild reply to nothing
         fc._send(mav.MAVLink_timesync_message(0, -(2**62)))  # a wild request
         saved = fc.conn.mav.srcSystem
@@ -107,7 +110,15 @@ def test_a_camera_that_goes_black_never_gives_a_target_live(fc):
         assert svc.health.frame_gate == "overexposed" and svc.health.gate_rejected > 10
         warn = fc.wait_for("STATUSTEXT", since=t_switch, cond=lambda m: "frame rejected" in m.text, timeout=3)
         assert warn and warn[0].msg.severity == 4
-        assert len(fc.of_type("STATUSTEXT", since=t_switch, )) <= 3  # once per state change, not per frame
+        assert (
+            len(
+                fc.of_type(
+                    "STATUSTEXT",
+                    since=t_switch,
+                )
+            )
+            <= 3
+        )  # once per state change, not per frame
         hb = fc.wait_for("HEARTBEAT", since=t_switch + 2.2, timeout=3)
         assert hb and hb[-1].msg.system_status == 5  # CRITICAL: no frame judged for stall_s
 

@@ -55,8 +55,9 @@ def _wait(cond, timeout=30.0):
 def test_serial_link_over_a_pty_latches_sysid_and_speaks_mavlink2():
     fc = PtyAutopilot()
     received, states = [], []
-    link = MavLink(parse_connection(f"{fc.path}:921600"), received.append,
-                   on_state=lambda s, d: states.append((s, d)))
+    link = MavLink(
+        parse_connection(f"{fc.path}:921600"), received.append, on_state=lambda s, d: states.append((s, d))
+    )
     link.start()
     try:
         assert _wait(lambda: link.state == "open")
@@ -76,8 +77,12 @@ def test_serial_link_over_a_pty_latches_sysid_and_speaks_mavlink2():
 
 def test_dead_serial_port_degrades_names_the_port_and_retries():
     states = []
-    link = MavLink(parse_connection("/dev/ttyDOESNOTEXIST9:921600"), lambda m: None,
-                   on_state=lambda s, d: states.append((s, d)), backoff_s=(0.05, 0.1))
+    link = MavLink(
+        parse_connection("/dev/ttyDOESNOTEXIST9:921600"),
+        lambda m: None,
+        on_state=lambda s, d: states.append((s, d)),
+        backoff_s=(0.05, 0.1),
+    )
     link.start()
     try:
         assert _wait(lambda: states)

@@ -45,8 +45,9 @@ def _gaps(items):
 
 def test_landing_target_stream_from_a_video(fc, tmp_path):
     video = write_video(tmp_path / "scene.avi", frames=60, fps=20.0)
-    cfg = make_config(fc.port, camera__source=video, camera__loop="true",
-                      service__status_file=tmp_path / "status.json")
+    cfg = make_config(
+        fc.port, camera__source=video, camera__loop="true", service__status_file=tmp_path / "status.json"
+    )
     with running(cfg) as svc:
         got = fc.wait_for("LANDING_TARGET", count=40, timeout=30)
         assert len(got) >= 40, f"only {len(got)} LANDING_TARGET"
@@ -128,8 +129,13 @@ def test_autopilot_reboot_rerequests_rates(fc):
         time.sleep(0.3)
         t_reboot = time.monotonic()
         fc.reboot()  # time_boot_ms restarts from 0
-        again = fc.wait_for("COMMAND_LONG", count=len(TELEMETRY_MESSAGES), since=t_reboot, timeout=30,
-                            cond=lambda m: m.command == 511)
+        again = fc.wait_for(
+            "COMMAND_LONG",
+            count=len(TELEMETRY_MESSAGES),
+            since=t_reboot,
+            timeout=30,
+            cond=lambda m: m.command == 511,
+        )
         assert {int(r.msg.param1) for r in again} >= set(TELEMETRY_MESSAGES)
         got = fc.wait_for("LANDING_TARGET", count=5, since=t_reboot + 0.2, timeout=30)
         assert len(got) >= 5

@@ -48,14 +48,17 @@ def test_landing_target_local_ned_form():
     assert (m.x, m.y, m.z) == pytest.approx((1.0, -2.0, 10.0))
 
 
-@pytest.mark.parametrize("bad", [
-    lambda: mm.landing_target_angles(0, "BODY_FRD", 0.1, 0.1),  # no capture time
-    lambda: mm.landing_target_angles(1, "BODY_NED", 0.1, 0.1),  # a frame ArduPilot drops
-    lambda: mm.landing_target_angles(1, "BODY_FRD", math.nan, 0.1),
-    lambda: mm.landing_target_angles(1, "BODY_FRD", 0.1, 0.1, -1.0),
-    lambda: mm.landing_target_local_ned(1, (0.0, 0.0, 0.0), 5.0),  # the zero target
-    lambda: mm.landing_target_local_ned(1, (1.0, 0.0, 0.0), 0.0),
-])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        lambda: mm.landing_target_angles(0, "BODY_FRD", 0.1, 0.1),  # no capture time
+        lambda: mm.landing_target_angles(1, "BODY_NED", 0.1, 0.1),  # a frame ArduPilot drops
+        lambda: mm.landing_target_angles(1, "BODY_FRD", math.nan, 0.1),
+        lambda: mm.landing_target_angles(1, "BODY_FRD", 0.1, 0.1, -1.0),
+        lambda: mm.landing_target_local_ned(1, (0.0, 0.0, 0.0), 5.0),  # the zero target
+        lambda: mm.landing_target_local_ned(1, (1.0, 0.0, 0.0), 0.0),
+    ],
+)
 def test_landing_target_refuses_placeholders(bad):
     with pytest.raises(ValueError):
         bad()
@@ -80,16 +83,19 @@ def test_statustext_is_prefixed_and_cut_to_one_chunk():
     assert m.text.startswith("PLD: ") and len(m.text) == 50
 
 
-@pytest.mark.parametrize("text,spec", [
-    ("/dev/ttyAMA0:921600", ConnectionSpec("serial", "/dev/ttyAMA0", 0, 921600)),
-    ("/dev/ttyAMA0,57600", ConnectionSpec("serial", "/dev/ttyAMA0", 0, 57600)),
-    ("/dev/ttyUSB0", ConnectionSpec("serial", "/dev/ttyUSB0", 0, 921600)),
-    ("serial:/dev/serial0:115200", ConnectionSpec("serial", "/dev/serial0", 0, 115200)),
-    ("udpout:127.0.0.1:14550", ConnectionSpec("udpout", "127.0.0.1", 14550)),
-    ("udpin:0.0.0.0:14540", ConnectionSpec("udpin", "0.0.0.0", 14540)),
-    ("udp:0.0.0.0:14540", ConnectionSpec("udpin", "0.0.0.0", 14540)),
-    ("tcp:localhost:5762", ConnectionSpec("tcp", "localhost", 5762)),
-])
+@pytest.mark.parametrize(
+    "text,spec",
+    [
+        ("/dev/ttyAMA0:921600", ConnectionSpec("serial", "/dev/ttyAMA0", 0, 921600)),
+        ("/dev/ttyAMA0,57600", ConnectionSpec("serial", "/dev/ttyAMA0", 0, 57600)),
+        ("/dev/ttyUSB0", ConnectionSpec("serial", "/dev/ttyUSB0", 0, 921600)),
+        ("serial:/dev/serial0:115200", ConnectionSpec("serial", "/dev/serial0", 0, 115200)),
+        ("udpout:127.0.0.1:14550", ConnectionSpec("udpout", "127.0.0.1", 14550)),
+        ("udpin:0.0.0.0:14540", ConnectionSpec("udpin", "0.0.0.0", 14540)),
+        ("udp:0.0.0.0:14540", ConnectionSpec("udpin", "0.0.0.0", 14540)),
+        ("tcp:localhost:5762", ConnectionSpec("tcp", "localhost", 5762)),
+    ],
+)
 def test_connection_strings(text, spec):
     assert parse_connection(text) == spec
 
@@ -99,8 +105,18 @@ def test_connection_pymavlink_args():
     assert parse_connection("tcp:h:5760").pymavlink_args() == ("tcp:h:5760", {})
 
 
-@pytest.mark.parametrize("text", ["", "localhost:14550", "udpout:14550", "udpout:h:notaport", "tcp:h:70000",
-                                  "/dev/ttyAMA0:fast", "bluetooth"])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "",
+        "localhost:14550",
+        "udpout:14550",
+        "udpout:h:notaport",
+        "tcp:h:70000",
+        "/dev/ttyAMA0:fast",
+        "bluetooth",
+    ],
+)
 def test_bad_connection_strings_name_the_string(text):
     with pytest.raises(ConfigError, match="connection"):
         parse_connection(text)

@@ -72,10 +72,27 @@ def test_sigterm_stops_payload_run_before_systemd_would_kill_it(fc, tmp_path):
     video = write_video(tmp_path / "v.avi", frames=40, fps=10.0)
     status = tmp_path / "status.json"
     proc = subprocess.Popen(
-        [*PAYLOAD, "run", "--source", str(video), "--loop", "--mavlink", f"udpout:127.0.0.1:{fc.port}",
-         "--model", str(FIXTURE), "--backend", "numpy", "--status-file", str(status),
-         "--set", "service.status_period_s=0.5"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            *PAYLOAD,
+            "run",
+            "--source",
+            str(video),
+            "--loop",
+            "--mavlink",
+            f"udpout:127.0.0.1:{fc.port}",
+            "--model",
+            str(FIXTURE),
+            "--backend",
+            "numpy",
+            "--status-file",
+            str(status),
+            "--set",
+            "service.status_period_s=0.5",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     try:
         deadline = time.monotonic() + 120  # start-up: imports and the worker warm-up, loaded machine
@@ -120,7 +137,7 @@ def test_run_bad_config_is_one_line_exit_2(tmp_path, capsys):
     assert rc == 2 and err.count("\n") == 1 and "camera.hfov_deg" in err
     assert err.startswith("payload run: error: ")
     bad = tmp_path / "bad.toml"
-    bad.write_text("[mavlink]\nframe = \"BODY_NED\"\n")
+    bad.write_text('[mavlink]\nframe = "BODY_NED"\n')
     rc, _, err = _cli(capsys, "run", "--config", str(bad), "--source", "x.mp4")
     assert rc == 2 and "mavlink.frame" in err
     rc, _, err = _cli(capsys, "run", "--source", "x.mp4", "--mavlink", "bluetooth")
@@ -131,8 +148,12 @@ def test_run_bad_config_is_one_line_exit_2(tmp_path, capsys):
     assert rc == 2 and "none.tflite" in err
     rc, _, err = _cli(capsys, "run", "--source", "x.mp4", "--set", "perception.e1_threshold=2")
     assert rc == 2 and "perception.e1_threshold" in err
-    for bad in ("mavlink.telemetry_hz=0", "mavlink.heartbeat_hz=-1", "model.max_restarts=0",
-                "mavlink.source_component=300"):
+    for bad in (
+        "mavlink.telemetry_hz=0",
+        "mavlink.heartbeat_hz=-1",
+        "model.max_restarts=0",
+        "mavlink.source_component=300",
+    ):
         rc, _, err = _cli(capsys, "run", "--source", "x.mp4", "--set", bad)
         assert rc == 2 and bad.split("=")[0] in err, err
 
@@ -146,10 +167,26 @@ def test_run_keeps_going_without_camera_or_autopilot(tmp_path):
     """A missing camera and a dead serial port degrade (one-line logs) and retry; they do not exit."""
     model = FIXTURE if FIXTURE.exists() else ROOT / "models" / "landing_unet.tflite"
     proc = subprocess.Popen(
-        [*PAYLOAD, "run", "--source", "/dev/video99", "--mavlink", "/dev/ttyNOPE0:921600",
-         "--model", str(model), "--backend", "numpy", "--set", "service.status_period_s=0.5",
-         "--status-file", str(tmp_path / "status.json")],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            *PAYLOAD,
+            "run",
+            "--source",
+            "/dev/video99",
+            "--mavlink",
+            "/dev/ttyNOPE0:921600",
+            "--model",
+            str(model),
+            "--backend",
+            "numpy",
+            "--set",
+            "service.status_period_s=0.5",
+            "--status-file",
+            str(tmp_path / "status.json"),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     try:
         deadline = time.monotonic() + 60  # past start-up (imports, the worker's warm-up): the health
@@ -191,7 +228,7 @@ def test_config_check_reports_the_bad_key(tmp_path, capsys):
     path.write_text("[camera]\nhfov = 60\n")
     rc, _, err = _cli(capsys, "config", "--check", str(path))
     assert rc == 2 and "camera.hfov" in err and err.count("\n") == 1
-    path.write_text("[mavlink]\nconnection = \"localhost:14550\"\n")
+    path.write_text('[mavlink]\nconnection = "localhost:14550"\n')
     rc, _, err = _cli(capsys, "config", "--check", str(path))
     assert rc == 2 and "localhost:14550" in err
 

@@ -44,8 +44,17 @@ def _quat_pitch(deg: float) -> tuple[float, float, float, float]:
 
 def test_a_valid_rangefinder_gone_quiet_is_not_replaced_by_the_relative_altitude():
     tel = Telemetry()
-    tel.update(_msg("DISTANCE_SENSOR", orientation=25, min_distance=20, max_distance=4000,
-                    current_distance=400, signal_quality=100), NOW - 3000 * MS)  # 4 m over a roof, 3 s ago
+    tel.update(
+        _msg(
+            "DISTANCE_SENSOR",
+            orientation=25,
+            min_distance=20,
+            max_distance=4000,
+            current_distance=400,
+            signal_quality=100,
+        ),
+        NOW - 3000 * MS,
+    )  # 4 m over a roof, 3 s ago
     tel.update(_msg("GLOBAL_POSITION_INT", relative_alt=12_000), NOW)  # 12 m above home
     assert tel.height_m(NOW, 1000 * MS) is None  # unknown (distance 0: ArduPilot uses its own), not 12 m
     fresh = Telemetry()
@@ -174,8 +183,13 @@ class _Link:
 
 
 def _from(kind: str, sysid: int, compid: int, **fields):
-    return SimpleNamespace(get_type=lambda: kind, get_srcSystem=lambda: sysid,
-                           get_srcComponent=lambda: compid, time_boot_ms=1000, **fields)
+    return SimpleNamespace(
+        get_type=lambda: kind,
+        get_srcSystem=lambda: sysid,
+        get_srcComponent=lambda: compid,
+        time_boot_ms=1000,
+        **fields,
+    )
 
 
 def test_telemetry_is_taken_only_from_the_component_that_owns_it():

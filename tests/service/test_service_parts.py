@@ -24,10 +24,17 @@ from tests.fakes.service import SwitchableSource
 from tests.fakes.video import write_static_video as write_video
 
 
-@pytest.mark.parametrize("text,kind", [
-    ("0", "index"), ("/dev/video0", "device"), ("rtsp://cam/stream", "url"), ("picamera2", "picamera2"),
-    ("v4l2src device=/dev/video0 ! videoconvert ! appsink", "gstreamer"), ("flight.mp4", "file"),
-])
+@pytest.mark.parametrize(
+    "text,kind",
+    [
+        ("0", "index"),
+        ("/dev/video0", "device"),
+        ("rtsp://cam/stream", "url"),
+        ("picamera2", "picamera2"),
+        ("v4l2src device=/dev/video0 ! videoconvert ! appsink", "gstreamer"),
+        ("flight.mp4", "file"),
+    ],
+)
 def test_describe_source(text, kind):
     assert describe_source(text) == kind
 
@@ -61,8 +68,9 @@ def test_capture_thread_reopens_with_back_off_and_stamps_frames():
         src.alive = True
         return src
 
-    cap = CaptureThread("/dev/video0", frames.append, lambda s, d: states.append((s, d)), opener=opener,
-                        backoff_s=(0.05, 0.2))
+    cap = CaptureThread(
+        "/dev/video0", frames.append, lambda s, d: states.append((s, d)), opener=opener, backoff_s=(0.05, 0.2)
+    )
     cap.start()
     try:
         deadline = time.monotonic() + 5
@@ -148,8 +156,12 @@ def test_pi_readers(tmp_path):
     assert hl.read_soc_temp_c(tmp_path / "temp") == 48.3
     assert hl.read_soc_temp_c(tmp_path / "missing") is None
     assert hl.parse_throttled("throttled=0x50005\n") == 0x50005
-    assert hl.throttle_flags(0x50005) == ["under-voltage", "throttled", "under-voltage-occurred",
-                                          "throttled-occurred"]
+    assert hl.throttle_flags(0x50005) == [
+        "under-voltage",
+        "throttled",
+        "under-voltage-occurred",
+        "throttled-occurred",
+    ]
     assert hl.parse_throttled("error") is None
 
 
@@ -178,8 +190,12 @@ NOW = 10_000_000_000
 def _telemetry(att=(0.0, 0.0, 0.0), height=10.0, gimbal=None, pos=None):
     t = Telemetry()
     if att is not None:
-        t.update(type("M", (), {"get_type": lambda s: "ATTITUDE", "roll": att[0], "pitch": att[1],
-                                "yaw": att[2]})(), NOW)
+        t.update(
+            type(
+                "M", (), {"get_type": lambda s: "ATTITUDE", "roll": att[0], "pitch": att[1], "yaw": att[2]}
+            )(),
+            NOW,
+        )
     if height is not None:
         t.rangefinder = Scalar(height, NOW)
     t.gimbal = gimbal
@@ -202,8 +218,9 @@ def test_target_without_attitude_body_frd_still_works_but_local_frd_does_not():
     intr = intrinsics_for(CAM, 320, 240)
     tgt, _ = solve_target((200.0, 100.0), intr, CAM, MavlinkConfig(), _telemetry(att=None), NOW, NOW)
     assert tgt is not None and tgt.distance == 0.0  # unknown range: 0, the FC uses its rangefinder
-    tgt, why = solve_target((200.0, 100.0), intr, CAM, MavlinkConfig(frame="LOCAL_FRD"), _telemetry(att=None),
-                            NOW, NOW)
+    tgt, why = solve_target(
+        (200.0, 100.0), intr, CAM, MavlinkConfig(frame="LOCAL_FRD"), _telemetry(att=None), NOW, NOW
+    )
     assert tgt is None and "attitude" in why
 
 

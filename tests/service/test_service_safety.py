@@ -31,8 +31,15 @@ def _service(**overrides: str) -> Service:
 
 
 def _attitude_msg(src_comp: int = 1, roll: float = 0.0):
-    return SimpleNamespace(get_type=lambda: "ATTITUDE", roll=roll, pitch=0.0, yaw=0.0, time_boot_ms=1000,
-                           get_srcSystem=lambda: 1, get_srcComponent=lambda: src_comp)
+    return SimpleNamespace(
+        get_type=lambda: "ATTITUDE",
+        roll=roll,
+        pitch=0.0,
+        yaw=0.0,
+        time_boot_ms=1000,
+        get_srcSystem=lambda: 1,
+        get_srcComponent=lambda: src_comp,
+    )
 
 
 def test_a_gimbal_that_went_quiet_gives_no_target_not_the_fixed_mount():
@@ -54,8 +61,9 @@ def test_px4_local_ned_time_usec_is_our_monotonic_clock_even_with_timesync():
     svc.session.timesync.sent(1_000_000_000)
     assert svc.session.timesync.on_reply(50_000_000_000, 1_000_000_000, 1_000_200_000)  # FC clock 49 s ahead
     t_ns = 2_000_000_000
-    msg = svc._build_target(Outgoing(0, t_ns, Target("local_ned", "LOCAL_NED", 0.0, 0.0, 10.0,
-                                                     (1.0, 2.0, 0.0))))
+    msg = svc._build_target(
+        Outgoing(0, t_ns, Target("local_ned", "LOCAL_NED", 0.0, 0.0, 10.0, (1.0, 2.0, 0.0)))
+    )
     assert msg.time_usec == t_ns // 1000  # PX4's sync_stamp adds its own offset to this
 
 
@@ -164,8 +172,13 @@ def test_a_backend_restart_with_the_same_input_keeps_the_e2_history():
 
 
 def _timesync_reply(tc1: int, ts1: int, sysid: int, compid: int):
-    return SimpleNamespace(get_type=lambda: "TIMESYNC", tc1=tc1, ts1=ts1, get_srcSystem=lambda: sysid,
-                           get_srcComponent=lambda: compid)
+    return SimpleNamespace(
+        get_type=lambda: "TIMESYNC",
+        tc1=tc1,
+        ts1=ts1,
+        get_srcSystem=lambda: sysid,
+        get_srcComponent=lambda: compid,
+    )
 
 
 def test_only_the_autopilot_answers_our_timesync():
@@ -210,8 +223,14 @@ def test_after_an_autopilot_reboot_a_known_gimbal_must_report_again_before_targe
 
 
 def _distance_msg(cm: int, quality: int):
-    return SimpleNamespace(get_type=lambda: "DISTANCE_SENSOR", orientation=25, min_distance=20,
-                           max_distance=4000, current_distance=cm, signal_quality=quality)
+    return SimpleNamespace(
+        get_type=lambda: "DISTANCE_SENSOR",
+        orientation=25,
+        min_distance=20,
+        max_distance=4000,
+        current_distance=cm,
+        signal_quality=quality,
+    )
 
 
 def test_a_rangefinder_reading_flagged_invalid_is_not_a_height():

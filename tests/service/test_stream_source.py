@@ -46,17 +46,28 @@ def _frame(seed: int, shape=(48, 64, 3)) -> np.ndarray:
     return np.random.default_rng(seed).integers(0, 256, shape, dtype=np.uint8)
 
 
-@pytest.mark.parametrize("text,addr", [
-    ("stream:127.0.0.1:5600", ("127.0.0.1", 5600)), ("stream:/run/cam.sock", "/run/cam.sock"),
-])
+@pytest.mark.parametrize(
+    "text,addr",
+    [
+        ("stream:127.0.0.1:5600", ("127.0.0.1", 5600)),
+        ("stream:/run/cam.sock", "/run/cam.sock"),
+    ],
+)
 def test_stream_addresses(text, addr):
     assert describe_source(text) == "stream"
     assert parse_stream_address(text) == addr
 
 
-@pytest.mark.parametrize("text", [
-    "stream:", "stream:host", "stream:host:0", "stream:host:99999", "stream::5",
-])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "stream:",
+        "stream:host",
+        "stream:host:0",
+        "stream:host:99999",
+        "stream::5",
+    ],
+)
 def test_bad_stream_addresses_are_refused(text):
     with pytest.raises(ValueError, match="stream:HOST:PORT"):
         parse_stream_address(text)

@@ -35,8 +35,13 @@ def test_unit_has_notify_watchdog_restart_user_and_hardening():
     assert s["Type"] == ["notify"] and int(s["WatchdogSec"][0]) >= 4
     assert s["Restart"] == ["on-failure"]
     assert s["User"] == ["payload"] and "payload run" in s["ExecStart"][0]
-    for key, value in [("NoNewPrivileges", "yes"), ("ProtectSystem", "strict"), ("PrivateTmp", "yes"),
-                       ("DevicePolicy", "closed"), ("StandardOutput", "journal")]:
+    for key, value in [
+        ("NoNewPrivileges", "yes"),
+        ("ProtectSystem", "strict"),
+        ("PrivateTmp", "yes"),
+        ("DevicePolicy", "closed"),
+        ("StandardOutput", "journal"),
+    ]:
         assert s[key] == [value], key
     allowed = " ".join(s["DeviceAllow"])
     for dev in ("char-ttyAMA", "char-video4linux", "char-usb_device"):

@@ -13,7 +13,7 @@ import pytest
 tf = pytest.importorskip("tensorflow")
 litert = pytest.importorskip("ai_edge_litert.interpreter")
 
-from tools.model.warmstart import main as warmstart_main  # noqa: E402
+from tools.model.__main__ import main as model_main  # noqa: E402
 from tools.model.warmstart import warm_model  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -45,5 +45,7 @@ def test_recovered_shipped_model_computes_what_the_tflite_computes() -> None:
 
 def test_a_model_of_another_preset_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     fixture = REPO / "tests" / "fixtures" / "models" / "unet_3stage.tflite"
-    assert warmstart_main([str(fixture), "--out", str(tmp_path / "x.keras"), "--preset", "paper"]) == 2
+    assert (
+        model_main(["warmstart", str(fixture), "--out", str(tmp_path / "x.keras"), "--preset", "paper"]) == 2
+    )
     assert "convolutions" in capsys.readouterr().err

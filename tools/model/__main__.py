@@ -1,4 +1,4 @@
-"""`python -m tools.model build|train|convert|compile ...` (each with --help)."""
+"""`python -m tools.model build|train|convert|compile|warmstart|accuracy ...` (each with --help)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,8 @@ VERBS = {
     "train": "train a U-Net on a data set directory (resumable)",
     "convert": "full-integer .tflite + .json from a .keras model, with checks",
     "compile": "run edgetpu_compiler to make the *_edgetpu.tflite twin",
+    "warmstart": "a .keras model with the float weights of a full-integer .tflite (to fine-tune it)",
+    "accuracy": "a converted model's pixel accuracy on each data set's test split",
 }
 
 

@@ -1,4 +1,4 @@
-"""`python -m tools.model.accuracy MODEL.tflite DATA [DATA...]`: pixel accuracy of a converted model
+"""`python -m tools.model accuracy MODEL.tflite DATA [DATA...]`: pixel accuracy of a converted model
 on each data set's test split, whole images, through a payload backend (int8, as it ships).
 
 A pixel is called safe where the model's P(safe) >= θs and P(danger) < θd (the runtime's rule,
@@ -49,15 +49,18 @@ def split_accuracy(
     }
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tools.model.accuracy", description=__doc__)
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The verb's options."""
     p.add_argument("model", type=Path)
     p.add_argument("data", type=Path, nargs="+")
     p.add_argument("--backend", default="litert", choices=("litert", "numpy"))
     p.add_argument("--theta-safe", type=float, default=None, help="default: the model's metadata")
     p.add_argument("--limit", type=int, default=0, help="at most N test images per directory (0: all)")
     p.add_argument("--json", type=Path, help="write the results as JSON")
-    args = p.parse_args(argv)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Print (and optionally write) the accuracy per data set; 2 with one line on bad input."""
     results = {}
     try:
         for d in args.data:
@@ -72,7 +75,3 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         args.json.write_text(json.dumps(results, indent=2) + "\n")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

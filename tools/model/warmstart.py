@@ -1,4 +1,4 @@
-"""`python -m tools.model.warmstart MODEL.tflite --out START.keras`: recover float weights from a
+"""`python -m tools.model warmstart MODEL.tflite --out START.keras`: recover float weights from a
 full-integer U-Net and write them as a Keras model of the same preset, to fine-tune a shipped model
 on new data (`train --init-from START.keras`) instead of starting from random weights.
 
@@ -71,13 +71,16 @@ def warm_model(tflite: Path, preset: str = "paper", alpha: float | None = 0.1) -
     return model
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tools.model.warmstart", description=__doc__)
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The verb's options."""
     p.add_argument("model", type=Path, help="full-integer .tflite of the same preset")
     p.add_argument("--out", type=Path, required=True, help="Keras model to write (.keras)")
     p.add_argument("--preset", choices=list(PRESETS), default="paper")
     p.add_argument("--alpha", type=float, default=0.1, help="the fixed PReLU alpha it was trained with")
-    args = p.parse_args(argv)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Write the warm-start Keras model; 2 with one line when the .tflite does not fit the preset."""
     try:
         model = warm_model(args.model, args.preset, args.alpha)
     except (ValueError, OSError) as exc:
@@ -86,7 +89,3 @@ def main(argv: list[str] | None = None) -> int:
     model.save(args.out)
     print(f"wrote {args.out}")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
