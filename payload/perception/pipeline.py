@@ -30,7 +30,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from payload.config import FrameGateConfig, PerceptionConfig, check_threshold, validate_perception
+from payload.config import (
+    ConfigError,
+    FrameGateConfig,
+    PerceptionConfig,
+    check_threshold,
+    validate_perception,
+)
 from payload.errors import InputError, ModelError
 from payload.model.backend import InferenceResult, TensorSpec
 from payload.model.metadata import ModelMetadata
@@ -95,10 +101,13 @@ def settings_from_config(cfg: PerceptionConfig, meta: ModelMetadata) -> PostSett
     """
     validate_perception(cfg)
     if cfg.theta_safe < 0 and cfg.theta_danger < 0:
-        ts, td = (
-            check_threshold(getattr(meta, name), f"model metadata {name}", "; fix the model's .json")
-            for name in ("theta_safe", "theta_danger")
-        )
+        try:  # the metadata belongs to the model: a bad value there is a model error
+            ts, td = (
+                check_threshold(getattr(meta, name), f"model metadata {name}", "; fix the model's .json")
+                for name in ("theta_safe", "theta_danger")
+            )
+        except ConfigError as exc:
+            raise ModelError(str(exc)) from None
     else:
         ts, td = masks.resolve_thresholds(cfg.theta_safe, cfg.theta_danger, meta.theta_safe)
     e1_kernel, e2_history = cfg.e1_kernel or meta.e1_kernel, cfg.e2_history or meta.e2_history

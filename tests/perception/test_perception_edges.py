@@ -65,7 +65,7 @@ def test_metadata_thresholds_at_the_ends_of_the_range_are_accepted(ts, td):
 
 @pytest.mark.parametrize("name", ["theta_safe", "theta_danger"])
 def test_bad_metadata_threshold_names_itself(name):
-    with pytest.raises(ModelError, match=f"model metadata {name} "):
+    with pytest.raises(ModelError, match=f"model metadata {name}:"):
         settings_from_config(PerceptionConfig(), dataclasses.replace(META, **{name: 1.2}))
 
 

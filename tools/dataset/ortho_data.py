@@ -60,12 +60,14 @@ def _aim(scene: OrthoScene, rng: np.random.Generator, want_safe: bool) -> np.nda
 
 
 def sample_view(scene: OrthoScene, rng: np.random.Generator, opts: OrthoBuildOptions) -> tuple[Camera, dict]:
-    """A camera over `scene` per `opts`; raises ValueError when none fits inside the imagery."""
+    """A camera over `scene` per `opts` (the least mirrored one tried where none is within
+    `max_mirrored`); raises ValueError when every view sees too much no-data."""
     fx = intrinsics(opts.size, opts.size, opts.hfov_deg)[0]
     lo = max(scene.gsd / opts.max_upsample, 0.01)
     extent_m = min(scene.shape) * scene.gsd  # a view much wider than the image would be mostly mirror
     hi = max(min(opts.max_gsd_m, 1.2 * extent_m / opts.size), lo * 1.5)
     cam_opts = CameraOptions(width=opts.size, height=opts.size, hfov_deg=opts.hfov_deg)
+    best: tuple[float, Camera, dict] | None = None
     for _ in range(60):
         want_safe = bool(rng.random() < opts.safe_aim_share)
         xy = _aim(scene, rng, want_safe)
@@ -77,18 +79,24 @@ def sample_view(scene: OrthoScene, rng: np.random.Generator, opts: OrthoBuildOpt
         azimuth, roll = rng.uniform(0.0, 2 * np.pi, 2)
         cam = camera_from_target(np.array([xy[0], xy[1], 0.0]), height, deflection, azimuth, roll, cam_opts)
         view = scene.render(cam)
-        if 1.0 - view.hit.mean() <= opts.max_void and scene.last_mirrored <= opts.max_mirrored:
-            meta = {
-                "target_x": float(xy[0]),
-                "target_y": float(xy[1]),
-                "height_m": float(height),
-                "gsd_m": gsd,
-                "deflection_deg": float(np.degrees(deflection)),
-                "aim": "safe" if want_safe else "unsafe",
-            }
+        void, mirrored = 1.0 - float(view.hit.mean()), scene.last_mirrored
+        meta = {
+            "target_x": float(xy[0]),
+            "target_y": float(xy[1]),
+            "height_m": float(height),
+            "gsd_m": gsd,
+            "deflection_deg": float(np.degrees(deflection)),
+            "aim": "safe" if want_safe else "unsafe",
+            "mirrored": round(mirrored, 3),
+        }
+        if void <= opts.max_void and mirrored <= opts.max_mirrored:
             return cam, meta
+        if void <= opts.max_void and (best is None or mirrored < best[0]):
+            best = (mirrored, cam, meta)
+    if best is not None:  # a small image: the least mirrored of the views tried
+        return best[1], best[2]
     raise ValueError(
-        f"{scene.source}: no camera view fits inside the imagery (image too small for the range)"
+        f"{scene.source}: no camera view avoids the no-data areas (image too small for the range)"
     )
 
 
