@@ -15,6 +15,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from payload.commands.common import (
     Progress,
     add_model_options,
@@ -74,14 +76,17 @@ def validate_video(
     perc_cfg = cfg.perception
     if entry.square is not None:
         perc_cfg = dataclasses.replace(perc_cfg, square=entry.square)
-    perception = Perception(meta, perc_cfg, backend.input)
+    perception = Perception(meta, perc_cfg, backend.input, cfg.frame_gate)
     sweep = SweepEvaluator(perception.settings)
     frames = [0]
     prediction = [0.0]
 
     def on_result(item: FrameItem, result: InferenceResult) -> None:
-        d = perception.decide(result, item.timestamp, item.frame.shape)  # the configured setting
-        sweep.update(d.p_safe, d.p_danger, d.square_scale)  # every other setting, on the same planes
+        d = perception.decide(result, item.timestamp, item.frame.shape, frame=item.frame)  # configured
+        p_safe, p_danger = d.p_safe, d.p_danger
+        if d.gate_reason:  # a frame the gate rejects is unsafe under every setting of the sweep too
+            p_safe, p_danger = np.zeros_like(p_safe), np.ones_like(p_danger)
+        sweep.update(p_safe, p_danger, d.square_scale)  # every other setting, on the same planes
         prediction[0] = d.safety_prediction
         frames[0] += 1
         progress.update(frames[0])

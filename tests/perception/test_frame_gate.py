@@ -222,3 +222,26 @@ def test_bad_gate_and_limit_values_are_config_errors_naming_the_key(key, value):
 
     with pytest.raises(ConfigError, match=key.split(".")[1]):
         load_config(None, [(key, value)])
+
+
+def test_validate_of_a_black_video_with_an_all_safe_model_is_unsafe_in_every_setting(
+    tmp_path, monkeypatch, capsys
+):
+    """validate goes through the same gate: a black video is unsafe for the configured setting and
+    for every setting of the θs sweep, although the model calls every pixel safe."""
+    from payload import cli
+    from payload.commands import validate
+
+    monkeypatch.setattr(validate, "open_model", lambda cfg: (_AllSafeBackend(), META, Path("all-safe")))
+    video = tmp_path / "black.avi"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (640, 480))
+    for _ in range(8):
+        w.write(np.zeros((480, 640, 3), np.uint8))
+    w.release()
+    (tmp_path / "m.csv").write_text("video,label\nblack.avi,unsafe\n")
+    report = tmp_path / "v.json"
+    assert cli.main(["validate", str(tmp_path / "m.csv"), "--json", str(report)]) == 0
+    data = json.loads(report.read_text())
+    (entry,) = data["videos"]
+    assert entry["safety_prediction"] == 0.0 and entry["correct"]
+    assert all(p == 0.0 for combo in entry["sweep"].values() for p in combo.values())
