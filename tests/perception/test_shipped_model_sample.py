@@ -15,7 +15,8 @@ import json
 
 import pytest
 
-MIN_AGREEMENT = 0.90  # fraction of frames whose square verdict equals the truth (measured: 0.94)
+# measured with the real-imagery model (issue 9): 0.95, 38 of the 43 truly safe frames judged safe
+MIN_AGREEMENT = 0.90  # fraction of frames whose square verdict equals the truth
 MAX_FALSE_SAFE = 0  # frames judged safe whose square is truly unsafe (measured: 0)
 
 

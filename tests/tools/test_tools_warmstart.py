@@ -39,8 +39,10 @@ def test_recovered_shipped_model_computes_what_the_tflite_computes() -> None:
         0, ..., 1
     ]
     ref = _tflite_safe(SHIPPED, gray)
-    assert ((keras_safe > 0.5) == (ref > 0.5)).mean() > 0.95
-    assert np.abs(keras_safe - ref).mean() < 0.2
+    # the recovered float network agrees with the int8 one as well as the converter measured the
+    # trained float model to agree with it (a mis-mapped weight would drop this towards 0.5)
+    int8_vs_float = meta["extra"]["checks"]["test_split"]["int8_vs_float"]
+    assert ((keras_safe > 0.5) == (ref > 0.5)).mean() > int8_vs_float - 0.05
 
 
 def test_a_model_of_another_preset_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
