@@ -165,6 +165,7 @@ class OrthoScene:
         self._levels = [(rgb, safe.astype(np.float32), valid.astype(np.float32))]
         while min(self._levels[-1][0].shape[:2]) > 64:
             self._levels.append(tuple(cv2.pyrDown(a) for a in self._levels[-1]))  # type: ignore[arg-type]
+        self._ones = [np.ones(lv[0].shape[:2], dtype=np.float32) for lv in self._levels]  # image rectangles
         h, w = self.shape
         m = aim_margin_m
         self.aim_bounds = (m, -(h - 1) * self.gsd + m, (w - 1) * self.gsd - m, -m)
@@ -204,9 +205,12 @@ class OrthoScene:
 
     def _inside(self, hmat: np.ndarray, width: int, height: int, level: int) -> np.ndarray:
         """Camera pixels whose ground point lies inside the image rectangle (not mirrored)."""
-        h, w = self._levels[level][0].shape[:2]
-        ones = np.ones((h, w), dtype=np.float32)
-        return cv2.warpPerspective(ones, hmat, (width, height), flags=cv2.INTER_NEAREST, borderValue=0) > 0.5
+        return (
+            cv2.warpPerspective(
+                self._ones[level], hmat, (width, height), flags=cv2.INTER_NEAREST, borderValue=0
+            )
+            > 0.5
+        )
 
     def ground_resolution(self, camera: Camera) -> float:
         """Metres of ground per camera pixel at the image centre."""
@@ -242,12 +246,3 @@ class OrthoScene:
             hit=hit,
             depth=depth.astype(np.float32),
         )
-
-
-def load_scenes(label_dir: Path, data_root: Path, split: str | None = None) -> list[OrthoLabels]:
-    """Every label file in `label_dir` (sorted), optionally only those of one split."""
-    files = sorted(Path(label_dir).glob("*.json"))
-    if not files:
-        raise LabelError(f"{label_dir}: no label files (*.json)")
-    out = [load_labels(f, data_root) for f in files]
-    return [o for o in out if split is None or o.split == split]
