@@ -13,6 +13,7 @@ import json
 import sys
 from pathlib import Path
 
+from payload.errors import PayloadError
 from payload.model.backends import open_backend
 from payload.model.metadata import load_metadata
 from tools.model import samples as ds
@@ -69,7 +70,7 @@ def main(args: argparse.Namespace) -> int:
                 f"{d}: {r['images']} test images, accuracy {r['accuracy']:.4f} "
                 f"(safe recall {r['safe_recall']:.3f}, unsafe recall {r['unsafe_recall']:.3f})"
             )
-    except (ds.DatasetError, OSError, ValueError) as exc:
+    except (ds.DatasetError, OSError, ValueError, PayloadError) as exc:
         print(f"accuracy: error: {exc}", file=sys.stderr)
         return 2
     if args.json:

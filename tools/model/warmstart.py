@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from payload.errors import PayloadError
 from payload.model.graph import Tensor
 from payload.model.reader import load_model
 from tools.model.build import spec_from_args
@@ -83,7 +84,7 @@ def main(args: argparse.Namespace) -> int:
     """Write the warm-start Keras model; 2 with one line when the .tflite does not fit the preset."""
     try:
         model = warm_model(args.model, args.preset, args.alpha)
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, PayloadError) as exc:
         print(f"warmstart: error: {exc}", file=sys.stderr)
         return 2
     model.save(args.out)
