@@ -189,3 +189,31 @@ def test_committed_labels_load_with_their_images() -> None:
             assert reg.polygon[:, 1].min() >= -1 and reg.polygon[:, 1].max() <= h + 1, path.name
         for s in lab.sites:
             assert 0 <= s.x < w and 0 <= s.y < h, (path.name, s.name)
+
+
+def test_a_draw_without_a_usable_view_is_drawn_again_not_fatal(tmp_path: Path, monkeypatch) -> None:
+    """One unlucky draw (no view avoids the no-data) must not stop a long build: that pair is drawn
+    again with a fresh seed; a scene that never yields a view still fails with its error."""
+    import tools.dataset.ortho_data as od
+
+    labels = load_labels(_write_scene(tmp_path), tmp_path)
+    opts = OrthoBuildOptions(count=4, seed=3, size=64, max_gsd_m=0.08, test_fraction=0.25)
+    real = od.render_ortho_pair
+    seen: list[int] = []
+
+    def flaky(scene, rng, o):
+        seen.append(1)
+        if len(seen) == 2:  # the second pair's first draw
+            raise ValueError("synthetic: no camera view avoids the no-data areas")
+        return real(scene, rng, o)
+
+    monkeypatch.setattr(od, "render_ortho_pair", flaky)
+    rows = build_ortho(tmp_path / "out", [labels], opts)
+    assert len(rows) == 4 and len(seen) == 5
+
+    def never(scene, rng, o):
+        raise ValueError("synthetic: no camera view avoids the no-data areas")
+
+    monkeypatch.setattr(od, "render_ortho_pair", never)
+    with pytest.raises(ValueError, match="no camera view"):
+        build_ortho(tmp_path / "never", [labels], opts)

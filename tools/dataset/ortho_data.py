@@ -110,6 +110,19 @@ def render_ortho_pair(scene: OrthoScene, rng: np.random.Generator, opts: OrthoBu
     return to_uint8(gray), mask, record
 
 
+def _render_with_retries(scene: OrthoScene, opts: OrthoBuildOptions, i: int, tries: int = 5) -> tuple:
+    """Pair `i`, drawn again with a fresh sub-seed when a draw finds no usable view (a small image's
+    unlucky aims), so one bad draw never stops a long build; the last failure is raised."""
+    for attempt in range(tries):
+        seed = [opts.seed, i, 7] if attempt == 0 else [opts.seed, i, 7, attempt]
+        try:
+            return render_ortho_pair(scene, np.random.default_rng(seed), opts)
+        except ValueError:
+            if attempt == tries - 1:
+                raise
+    raise AssertionError("unreachable")
+
+
 def build_ortho(
     out: Path, scenes: list[OrthoLabels], opts: OrthoBuildOptions, command: str = ""
 ) -> list[dict]:
@@ -125,7 +138,7 @@ def build_ortho(
         n = (opts.count - index) // (len(scenes) - k)
         scene = OrthoScene(labels)
         for i in progress(range(index, index + n), f"render {scene.source}", n):
-            image, mask, record = render_ortho_pair(scene, np.random.default_rng([opts.seed, i, 7]), opts)
+            image, mask, record = _render_with_retries(scene, opts, i)
             name = f"{i:06d}.png"
             cv2.imwrite(str(out / "images" / name), image)
             cv2.imwrite(str(out / "masks" / name), mask)
