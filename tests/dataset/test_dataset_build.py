@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tools.dataset.__main__ import main
+from tools.dataset.__main__ import VERBS, main
 from tools.dataset.dataset import assign_splits
 
 REPO = Path(__file__).resolve().parents[2]
@@ -83,7 +83,7 @@ def test_splits_have_exact_sizes() -> None:
 
 
 def test_help_documents_every_option_with_default() -> None:
-    for sub in ("build", "label", "videos", "sites", "sample"):
+    for sub in VERBS:
         out = subprocess.run(
             [sys.executable, "-m", "tools.dataset", sub, "--help"],
             cwd=REPO,
