@@ -5,8 +5,9 @@ OpenCV BORDER_REFLECT_101); the pixel becomes unsafe when that count is more tha
 `threshold * k * k`, i.e. when the blurred (normalized box) unsafe mask exceeds `threshold`.
 The result is OR-ed with the input, so E1 only ever adds unsafe pixels, never removes one.
 `threshold = 0` makes E1 a dilation by the k x k square (any unsafe neighbour rejects);
-the default 0.1 rejects a pixel when more than a tenth of its neighbourhood is unsafe, so that
-scattered hazard pixels become one region while isolated single noise pixels do not grow.
+the default 0.1 (the config key perception.e1_threshold) rejects a pixel when more than a tenth
+of its neighbourhood is unsafe, so that scattered hazard pixels become one region while isolated
+single noise pixels do not grow.
 """
 
 from __future__ import annotations
@@ -14,10 +15,17 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-DEFAULT_THRESHOLD = 0.1
+from payload.config import PerceptionConfig
+from payload.model.metadata import ModelMetadata
+
+# The defaults are defined once: the config key perception.e1_threshold and the metadata's e1_kernel.
+DEFAULT_KERNEL = ModelMetadata.e1_kernel
+DEFAULT_THRESHOLD = PerceptionConfig.e1_threshold
 
 
-def box_blur_unsafe(unsafe: np.ndarray, kernel: int = 15, threshold: float = DEFAULT_THRESHOLD) -> np.ndarray:
+def box_blur_unsafe(
+    unsafe: np.ndarray, kernel: int = DEFAULT_KERNEL, threshold: float = DEFAULT_THRESHOLD
+) -> np.ndarray:
     """The E1 mask (bool, same shape) of a boolean unsafe mask."""
     if kernel < 1 or kernel % 2 == 0:
         raise ValueError(f"E1 kernel {kernel} must be an odd number >= 1")

@@ -20,8 +20,8 @@ from tools.model.unet import UNetSpec
 # Paper (shared/paper) defaults: V2 thresholds θs = 0.6, θd = 0.4; E1 box kernel 15; E2 history 5.
 PAPER_THETA_SAFE = 0.6
 PAPER_THETA_DANGER = 0.4
-PAPER_E1_KERNEL = 15
-PAPER_E2_HISTORY = 5
+PAPER_E1_KERNEL = ModelMetadata.e1_kernel  # the runtime's fallback for metadata without them
+PAPER_E2_HISTORY = ModelMetadata.e2_history
 
 # The fix of the author's double /255: the network sees pixel / 255 in [0, 1].
 INPUT_SCALE = 1.0 / 255.0

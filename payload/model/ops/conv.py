@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
 import numpy as np
 
 from payload.model.graph import Kernel, Tensor
@@ -95,6 +98,38 @@ def _conv_inputs(c: Ctx, rank_w: int = 4):
     return x, w, wd, out
 
 
+class Window(NamedTuple):
+    """CONV_2D / DEPTHWISE_CONV_2D geometry and requant fixed at load: the kernels' shared keywords."""
+
+    kernel: tuple[int, int]
+    stride: tuple[int, int]
+    dilation: tuple[int, int]
+    out_hw: tuple[int, int]
+    pad: tuple[int, int]
+    zp_in: int
+    requant: conv.Requant
+
+
+def _window(
+    c: Ctx, x: Tensor, w: Tensor, out: Tensor, kernel: tuple[int, int], channels: int
+) -> tuple[Window, int]:
+    """The `Window` of a windowed conv with `channels` outputs, and its weights' zero point."""
+    stride, dil, out_hw, pad = geometry(c, x.shape[1:3], kernel, out)
+    w_scales, zp_w = _weight_quant(c, w, channels)
+    requant = _conv_requant(c, x, w_scales, out, per_channel_double=x.dtype == np.int8)
+    _, zp_in = c.qparams(x)
+    return Window(kernel, stride, dil, out_hw, pad, zp_in, requant), zp_w
+
+
+def _on_input(pos: int, fn: Callable[..., np.ndarray], *args: Any, **kwargs: Any) -> Kernel:
+    """The op's kernel: `fn(inputs[pos], *args, **kwargs)`, everything but the input fixed at load."""
+
+    def run(inputs: list[np.ndarray | None]) -> list[np.ndarray]:
+        return [fn(inputs[pos], *args, **kwargs)]
+
+    return run
+
+
 def prepare_conv2d(c: Ctx) -> Kernel:
     """CONV_2D."""
     x, w, wd, out = _conv_inputs(c)
@@ -103,37 +138,15 @@ def prepare_conv2d(c: Ctx) -> Kernel:
         raise c.fail(f"grouped convolution (filter depth {ci}, input depth {x.shape[3]}) is not supported")
     if out.shape[3] != o:
         raise c.fail(f"output depth {out.shape[3]} != filter count {o}")
-    stride, dil, out_hw, pad = geometry(c, x.shape[1:3], (kh, kw), out)
-    w_scales, zp_w = _weight_quant(c, w, o)
-    requant = _conv_requant(c, x, w_scales, out, per_channel_double=x.dtype == np.int8)
-    _, zp_in = c.qparams(x)
+    win, zp_w = _window(c, x, w, out, (kh, kw), o)
     center = conv.center_of(x.dtype)
     wq = wd.astype(np.int64) - zp_w
     w_sum = wq.reshape(o, -1).sum(axis=1)
     acc_dtype = conv.accumulator_dtype(128, np.abs(wq).reshape(o, -1).sum(axis=1))
-    strip = conv.strip_width(o, kw, out_hw[1])
-    w_cols = conv.banded_weights(wq, strip, stride[1], dil[1], acc_dtype)
-    bias = _bias(c, 2, o) + (center - zp_in) * w_sum
-
-    def run(inputs: list[np.ndarray | None]) -> list[np.ndarray]:
-        return [
-            conv.conv2d(
-                inputs[0],
-                w_cols,
-                bias,
-                kernel=(kh, kw),
-                stride=stride,
-                dilation=dil,
-                out_hw=out_hw,
-                pad=pad,
-                zp_in=zp_in,
-                center=center,
-                requant=requant,
-                strip=strip,
-            )
-        ]
-
-    return run
+    strip = conv.strip_width(o, kw, win.out_hw[1])
+    w_cols = conv.banded_weights(wq, strip, win.stride[1], win.dilation[1], acc_dtype)
+    bias = _bias(c, 2, o) + (center - win.zp_in) * w_sum
+    return _on_input(0, conv.conv2d, w_cols, bias, center=center, strip=strip, **win._asdict())
 
 
 def prepare_depthwise(c: Ctx) -> Kernel:
@@ -144,31 +157,10 @@ def prepare_depthwise(c: Ctx) -> Kernel:
     mult = int(c.opt("depth_multiplier", 0)) or (oc // ci if ci else 0)
     if ci * mult != oc or out.shape[3] != oc:
         raise c.fail(f"filter depth {oc} != input depth {ci} x depth multiplier {mult}")
-    stride, dil, out_hw, pad = geometry(c, x.shape[1:3], (kh, kw), out)
-    w_scales, zp_w = _weight_quant(c, w, oc)
-    requant = _conv_requant(c, x, w_scales, out, per_channel_double=x.dtype == np.int8)
-    _, zp_in = c.qparams(x)
+    win, zp_w = _window(c, x, w, out, (kh, kw), oc)
     w_taps = (wd[0].astype(np.int64) - zp_w).astype(np.int32)
     bias = _bias(c, 2, oc)
-
-    def run(inputs: list[np.ndarray | None]) -> list[np.ndarray]:
-        return [
-            conv.depthwise_conv2d(
-                inputs[0],
-                w_taps,
-                bias,
-                kernel=(kh, kw),
-                stride=stride,
-                dilation=dil,
-                out_hw=out_hw,
-                pad=pad,
-                zp_in=zp_in,
-                depth_multiplier=mult,
-                requant=requant,
-            )
-        ]
-
-    return run
+    return _on_input(0, conv.depthwise_conv2d, w_taps, bias, depth_multiplier=mult, **win._asdict())
 
 
 def prepare_transpose_conv(c: Ctx) -> Kernel:
@@ -204,22 +196,18 @@ def prepare_transpose_conv(c: Ctx) -> Kernel:
     w_mat = conv.phase_weights(wq, (sh, sw), acc_dtype)
     bias = _bias(c, 3, o)
 
-    def run(inputs: list[np.ndarray | None]) -> list[np.ndarray]:
-        return [
-            conv.transpose_conv(
-                inputs[2],
-                w_mat,
-                bias,
-                kernel=(kh, kw),
-                stride=(sh, sw),
-                out_hw=(oh, ow),
-                pad=pad,
-                zp_in=zp_in,
-                requant=requant,
-            )
-        ]
-
-    return run
+    return _on_input(
+        2,
+        conv.transpose_conv,
+        w_mat,
+        bias,
+        kernel=(kh, kw),
+        stride=(sh, sw),
+        out_hw=(oh, ow),
+        pad=pad,
+        zp_in=zp_in,
+        requant=requant,
+    )
 
 
 def prepare_fully_connected(c: Ctx) -> Kernel:
@@ -252,9 +240,6 @@ def prepare_fully_connected(c: Ctx) -> Kernel:
     bias = _bias(c, 2, o) + (center - zp_in) * wq.sum(axis=1)
     out_shape = tuple(out.shape)
 
-    def run(inputs: list[np.ndarray | None]) -> list[np.ndarray]:
-        return [
-            conv.fully_connected(inputs[0], w_cols, bias, center=center, out_shape=out_shape, requant=requant)
-        ]
-
-    return run
+    return _on_input(
+        0, conv.fully_connected, w_cols, bias, center=center, out_shape=out_shape, requant=requant
+    )
