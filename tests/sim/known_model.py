@@ -1,15 +1,20 @@
 """A model whose output is known: one LOGISTIC op, P(safe) = sigmoid(0.05 * (gray - 128)).
 
 Bright ground (gray > 160) is safe with P > 0.83, dark ground (gray < 90) unsafe with P < 0.13; built
-without TensorFlow (tests/model/tflite_builder.py), with its metadata JSON beside it.
+without TensorFlow (tests/model/tflite_builder.py), with its metadata JSON beside it; and the scenario
+the SITL flight tests fly with it (`fly_known_model`).
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from tests.model.tflite_builder import TensorSpec, single_op_model
+
+if TYPE_CHECKING:
+    from tools.sim.scene import SimScene
 
 SIDE = 128
 SLOPE = 0.05  # per gray level
@@ -41,6 +46,25 @@ def write_bright_is_safe_model(folder: Path, side: int = SIDE) -> Path:
     }
     (folder / "bright_safe.json").write_text(json.dumps(meta))
     return path
+
+
+def fly_known_model(folder: Path, autopilot: str, scene: SimScene, start_ne: tuple[float, float]) -> dict:
+    """The flight record of the known-model scenario: payload with this model (written into `folder`)
+    on `autopilot`, from `start_ne` at 10 m, 3 s hover, then land (90 s at the most)."""
+    from tools.sim.harness import Scenario, fly
+
+    return fly(
+        Scenario(
+            scene=scene,
+            autopilot=autopilot,
+            start_ne=start_ne,
+            alt_m=10.0,
+            hover_s=3.0,
+            model=write_bright_is_safe_model(folder),
+            backend="litert",
+            land_timeout_s=90.0,
+        )
+    )
 
 
 def main() -> None:

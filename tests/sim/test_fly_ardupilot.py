@@ -11,10 +11,9 @@ from __future__ import annotations
 import os
 
 import pytest
-from known_model import write_bright_is_safe_model
+from known_model import fly_known_model
 
 from tools.sim.autopilot import missing_reason
-from tools.sim.harness import Scenario, fly
 from tools.sim.scene import bright_pad_scene
 
 pytestmark = pytest.mark.slow
@@ -33,22 +32,10 @@ def _gone(pid: int) -> bool:
 @pytest.mark.shared("sitl/arducopter")  # the prebuilt SITL of this workplace
 @pytest.mark.skipif(REASON is not None, reason=REASON or "")
 def test_ardupilot_lands_on_the_only_safe_area(tmp_path):
-    model = write_bright_is_safe_model(tmp_path)
     scene = bright_pad_scene(0, size_m=40.0, res_m=0.02, pad_centre_ne=(0.0, 0.0), pad_side_m=6.0)
     start = (-4.5, -3.0)
     assert scene.lookup(*start) == (False, 0.0)  # the start point is unsafe ground
-    rec = fly(
-        Scenario(
-            scene=scene,
-            autopilot="ardupilot",
-            start_ne=start,
-            alt_m=10.0,
-            hover_s=3.0,
-            model=model,
-            backend="litert",
-            land_timeout_s=90.0,
-        )
-    )
+    rec = fly_known_model(tmp_path, "ardupilot", scene, start)
     assert "error" not in rec, rec.get("error")
     assert rec["touchdown_safe"], rec["touchdown_ne"]
     assert rec["clearance_m"] > 0.5

@@ -4,10 +4,9 @@ AUTO.PRECLAND and payload's `px4_mode = local_ned`. Skips when the PX4 binary is
 from __future__ import annotations
 
 import pytest
-from known_model import write_bright_is_safe_model
+from known_model import fly_known_model
 
 from tools.sim.autopilot import missing_reason
-from tools.sim.harness import Scenario, fly
 from tools.sim.scene import bright_pad_scene
 
 pytestmark = pytest.mark.slow
@@ -18,20 +17,8 @@ REASON = missing_reason("px4")
 @pytest.mark.shared("px4/bin")  # the prebuilt SITL of this workplace
 @pytest.mark.skipif(REASON is not None, reason=REASON or "")
 def test_px4_precland_lands_on_the_only_safe_area(tmp_path):
-    model = write_bright_is_safe_model(tmp_path)
     scene = bright_pad_scene(0, pad_centre_ne=(6.0, 4.0), pad_side_m=6.0)
-    rec = fly(
-        Scenario(
-            scene=scene,
-            autopilot="px4",
-            start_ne=(0.0, 0.0),
-            alt_m=10.0,
-            hover_s=3.0,
-            model=model,
-            backend="litert",
-            land_timeout_s=90.0,
-        )
-    )
+    rec = fly_known_model(tmp_path, "px4", scene, (0.0, 0.0))
     assert "error" not in rec, rec.get("error")
     assert rec["touchdown_safe"], rec["touchdown_ne"]
     assert rec["chosen_point_safe"] and rec["horizontal_error_m"] < 1.5

@@ -111,32 +111,27 @@ def _wait_ready_and_take_off(v: VehicleLink, sc: Scenario, t0: float) -> None:
         v.wait("'EKF3 IMU0 is using GPS'", lambda: v.text_seen("is using GPS"), 120)
         v.set_ground_here()
         v.set_mode("GUIDED")
-        end = time.monotonic() + 60
-        while True:  # pre-arm checks pass a little after the GPS is in use
-            try:
-                v.arm()
-                break
-            except FlightError:
-                if time.monotonic() > end:
-                    raise
-                time.sleep(2.0)
-        v.takeoff(sc.alt_m)
     else:
         v.param_set("MIS_TAKEOFF_ALT", sc.alt_m)
         v.wait("PX4 global position and home", lambda: v.tm.home is not None and v.pose() is not None, 90)
         _wait_home_settled(v, 60.0)
         v.set_ground_here()
-        end = time.monotonic() + 60
-        while True:
-            try:
-                v.arm()
-                break
-            except FlightError:
-                if time.monotonic() > end:
-                    raise
-                time.sleep(2.0)
-        v.takeoff(sc.alt_m)
+    _arm(v, 60.0)
+    v.takeoff(sc.alt_m)
     v.wait(f"climb to {sc.alt_m} m", lambda: (v.height() or 0.0) > sc.alt_m - 0.6, 60)
+
+
+def _arm(v: VehicleLink, timeout_s: float) -> None:
+    """Arm, retrying every 2 s for up to `timeout_s`: pre-arm checks pass a little after the GPS is in use."""
+    end = time.monotonic() + timeout_s
+    while True:
+        try:
+            v.arm()
+            return
+        except FlightError:
+            if time.monotonic() > end:
+                raise
+            time.sleep(2.0)
 
 
 def fly(sc: Scenario) -> dict:
