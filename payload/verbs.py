@@ -1,4 +1,4 @@
-"""One convention for verb-style command lines (`payload VERB`, `python -m tools.model VERB`).
+"""One convention for verb-style command lines: `payload VERB` and `python -m tools.{model,dataset,sim} VERB`.
 
 The entry point holds the table verb -> one-line help. Each verb is a module with `add_arguments(parser)`
 and `main(args) -> int`; its `DESCRIPTION` (or, without one, its docstring) is the verb's --help text.
