@@ -95,6 +95,12 @@ def add_camera_args(p: argparse.ArgumentParser, width: int, height: int) -> None
     g.add_argument("--hfov", type=float, default=65.0, help="horizontal field of view, degrees")
 
 
+def add_flight_args(p: argparse.ArgumentParser) -> None:
+    """The length and frame rate of a rendered validation flight."""
+    p.add_argument("--seconds", type=float, default=10.0, help="flight length, s")
+    p.add_argument("--fps", type=float, default=10.0, help="frames per second")
+
+
 def add_site_args(p: argparse.ArgumentParser, out_help: str) -> None:
     """The scene and site options of `sites` and `videos` (which must pick the same sites)."""
     p.add_argument(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .common import add_ortho_args, command_line, label_files
+from .common import add_flight_args, add_ortho_args, command_line, label_files
 
 DESCRIPTION = None  # the --help text is the options alone
 
@@ -15,8 +15,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_ortho_args(p)
     p.add_argument("--out", type=Path, required=True, help="output folder (MP4s, manifest.csv, sites.csv)")
     p.add_argument("--seed", type=int, default=0, help="seed of the flight paths")
-    p.add_argument("--seconds", type=float, default=10.0, help="flight length, s")
-    p.add_argument("--fps", type=float, default=10.0, help="frames per second")
+    add_flight_args(p)
     p.add_argument("--max-upsample", type=float, default=1.5, help="camera px vs image px, finest")
 
 

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from ..scene import procedural_scene
-from .common import add_camera_args, add_scene_args, command_line, options
+from .common import add_camera_args, add_flight_args, add_scene_args, command_line, options
 
 DESCRIPTION = None  # the --help text is the options alone
 
@@ -15,8 +15,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """The `sample` options."""
     p.add_argument("--out", type=Path, default=Path("payload/data/sample.mp4"), help="MP4 path")
     p.add_argument("--seed", type=int, default=7, help="procedural terrain seed")
-    p.add_argument("--seconds", type=float, default=10.0, help="flight length, s")
-    p.add_argument("--fps", type=float, default=10.0, help="frames per second")
+    add_flight_args(p)
     p.add_argument("--altitude", type=float, default=18.0, help="flight height above the terrain, m")
     p.add_argument("--square", type=int, default=96, help="side of the central square for the truth, px")
     add_camera_args(p, 640, 480)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .common import add_camera_args, add_scene_args, add_site_args, single_scene
+from .common import add_camera_args, add_flight_args, add_scene_args, add_site_args, single_scene
 
 DESCRIPTION = None  # the --help text is the options alone
 
@@ -14,8 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """The `videos` options."""
     add_site_args(p, out_help="folder for the MP4s and manifest.csv")
     p.add_argument("--sites", type=Path, default=None, help="sites CSV from `sites` (default: pick)")
-    p.add_argument("--seconds", type=float, default=10.0, help="flight length, s")
-    p.add_argument("--fps", type=float, default=10.0, help="frames per second")
+    add_flight_args(p)
     p.add_argument("--min-distance", type=float, default=5.0, help="camera-to-site distance, m")
     p.add_argument("--max-distance", type=float, default=20.0, help="camera-to-site distance, m")
     p.add_argument("--min-tilt", type=float, default=45.0, help="camera tilt below horizon, degrees")
