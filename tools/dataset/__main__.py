@@ -1,4 +1,5 @@
-"""`python -m tools.dataset {build,label,videos,sites,sample}`: synthetic landing-site data sets."""
+"""`python -m tools.dataset {build,ortho,realval,label,sites,videos,sample}`: landing-site data sets
+(procedural terrain, surveys, hand-labelled real imagery) and validation flights."""
 
 from __future__ import annotations
 
