@@ -155,6 +155,7 @@ def test_train_resume_convert_pipeline(tmp_path):
     assert 0.0 <= checks["test_split"]["int8_vs_float"] <= 1.0 and checks["test_split"]["images"] == 2
     assert checks["edgetpu"]["first_cpu_op"] == "SOFTMAX"
     assert "trained on 32x32 crops" in meta.extra["note"]
+    assert "0.8 quantile" in meta.extra["representative"]  # trimmed calibration is the default
 
 
 def test_concat_range_equalization_is_float_exact_and_balances_ranges():
@@ -177,3 +178,28 @@ def test_concat_range_equalization_is_float_exact_and_balances_ranges():
     )
     up, skip = probe(x)
     assert float(np.max(np.abs(up))) == pytest.approx(float(np.max(np.abs(skip))), rel=1e-3)
+
+
+def test_trimmed_calibration_gives_typical_images_a_finer_step():
+    """An image with rare extreme activations widens every tensor's int8 range under plain min/max
+    calibration; leaving it out (quantile < 1) gives the typical images a finer step."""
+    from tools.model.quantize import activation_maxima, trimmed_selection
+
+    spec = preset("3stage", height=32, width=32, alpha=0.1)
+    model = build_unet(spec, seed=5)
+    images = [np.clip(im * 0.3 + 90, 0, 255).astype(np.uint8) for im in structured_images(12, 32, 32, seed=6)]
+    outlier = np.zeros((32, 32), np.uint8)
+    outlier[::2, ::2] = outlier[1::2, 1::2] = 255  # a full-contrast checkerboard: extreme everywhere
+    candidates = [*images, outlier]
+    keep = trimmed_selection(activation_maxima(model, candidates, INPUT_SCALE, INPUT_OFFSET), 0.9, minimum=4)
+    assert len(candidates) - 1 not in keep
+
+    def scales(chosen):
+        buf = quantize_keras(model, representative_from_images(chosen, INPUT_SCALE, INPUT_OFFSET))
+        it = litert.Interpreter(model_content=buf)
+        return {d["name"]: d["quantization"][0] for d in it.get_tensor_details() if d["dtype"] == np.int8}
+
+    trimmed, plain = scales([candidates[i] for i in keep]), scales(candidates)
+    ratios = {name: trimmed[name] / plain[name] for name in plain if name in trimmed and plain[name] > 0}
+    assert all(r <= 1.0 + 1e-6 for r in ratios.values())  # no tensor coarser
+    assert min(ratios.values()) < 0.85  # the deep ones the checkerboard drove are finer (0.76 measured)

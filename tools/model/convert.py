@@ -85,6 +85,7 @@ def convert(
     name: str | None = None,
     command: str = "",
     equalize: bool = True,
+    calibration_quantile: float | None = 0.8,
 ) -> dict[str, Any]:
     """Convert, write .tflite + .json, verify; returns the metadata's `extra` (checks included)."""
     import keras
@@ -100,8 +101,13 @@ def convert(
     scale, offset = float(norm["input_scale"]), float(norm["input_offset"])
 
     all_samples = ds.load_samples(data_dir)
-    rep_split = "representative" if any(s.split == "representative" for s in all_samples) else "train"
-    rep = ds.spread(ds.split(all_samples, rep_split), representative_count)
+    if calibration_quantile is None:  # plain min/max over the representative split
+        rep_split = "representative" if any(s.split == "representative" for s in all_samples) else "train"
+        pool = ds.split(all_samples, rep_split)
+    else:  # trimmed: candidates from the representative split and then the train split
+        rep_split = "representative+train"
+        pool = ds.split(all_samples, "representative") + ds.split(all_samples, "train")
+    rep = ds.spread(pool, representative_count)
     rep_images, _ = load_images(rep, height, width)
     factors: dict[str, float] = {}
     if equalize:
@@ -111,6 +117,19 @@ def convert(
             [im.astype(np.float32) * np.float32(scale) + np.float32(offset) for im in rep_images[:8]]
         )
         factors = equalize_concat_ranges(model, probe[..., None])
+    calibration = f"{len(rep)} images of split '{rep_split}' of {_names(data_dir)} plus a 0..255 ramp"
+    if calibration_quantile is not None and len(rep_images) > 1:
+        from tools.model.quantize import activation_maxima, trimmed_selection
+
+        keep = trimmed_selection(
+            activation_maxima(model, rep_images, scale, offset), calibration_quantile, minimum=16
+        )
+        rep_images = [rep_images[i] for i in keep]
+        calibration = (
+            f"{len(keep)} of {len(rep)} images of split '{rep_split}' of {_names(data_dir)} "
+            f"(those whose activation maxima are all within each layer's {calibration_quantile} "
+            "quantile: percentile calibration by image selection) plus a 0..255 ramp"
+        )
     flatbuffer = quantize_keras(model, representative_from_images(rep_images, scale, offset))
 
     classes = ("danger", "safe") if model.outputs[0].shape[-1] == 2 else ("safe",)
@@ -122,9 +141,7 @@ def convert(
         "converted_at": [height, width],
         "concat_range_equalization": factors or None,
         "trained_at": training.get("crop"),
-        "representative": (
-            f"{len(rep)} images of split '{rep_split}' of {_names(data_dir)} plus a 0..255 ramp"
-        ),
+        "representative": calibration,
         "tools": tool_versions(),
         "command": command,
     }
@@ -203,7 +220,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar=("H", "W"),
         help="conversion input size (default 512 512)",
     )
-    p.add_argument("--representative", type=int, default=64, help="representative images (default 64)")
+    p.add_argument(
+        "--representative",
+        type=int,
+        default=160,
+        help="calibration candidates, spread over the representative split, then train (default 160)",
+    )
+    p.add_argument(
+        "--calibration-quantile",
+        type=float,
+        default=0.8,
+        help="keep the candidates whose activation maxima are within each layer's quantile (default "
+        "0.8; 1 keeps all = plain min/max calibration)",
+    )
     p.add_argument(
         "--exact-images",
         type=int,
@@ -233,6 +262,10 @@ def main(args: argparse.Namespace) -> int:
         )
     if args.out.suffix != ".tflite":
         raise SystemExit(f"convert: error: --out {args.out}: must end in .tflite")
+    if not 0.0 < args.calibration_quantile <= 1.0:
+        raise SystemExit(
+            f"convert: error: --calibration-quantile {args.calibration_quantile}: must be in (0, 1]"
+        )
     try:
         extra = convert(
             args.model,
@@ -248,6 +281,7 @@ def main(args: argparse.Namespace) -> int:
             name=args.name,
             command=command_line("python -m tools.model convert", args.argv),
             equalize=not args.no_equalize,
+            calibration_quantile=args.calibration_quantile,
         )
     except ds.DatasetError as exc:
         raise SystemExit(f"convert: error: {exc}") from None

@@ -65,3 +65,39 @@ def quantize_keras(model: keras.Model, representative: Representative) -> bytes:
     converter.inference_output_type = tf.uint8
     with contextlib.redirect_stdout(io.StringIO()):  # TF prints the SavedModel signature to stdout
         return bytes(converter.convert())
+
+
+def activation_maxima(
+    model: keras.Model, images: list[np.ndarray], input_scale: float, input_offset: float
+) -> np.ndarray:
+    """[images, layers] largest |activation| of each image in every layer the converter quantizes
+    (each layer output of the Keras model), float32, batch 1."""
+    import keras as _keras
+
+    layers = [layer for layer in model.layers[1:] if layer.name != "head"]
+    probe = _keras.Model(model.inputs, [layer.output for layer in layers])
+    rows = []
+    for im in images:
+        x = im.astype(np.float32) * np.float32(input_scale) + np.float32(input_offset)
+        outs = probe.predict(x.reshape(1, *x.shape[:2], -1), verbose=0)
+        rows.append([float(np.max(np.abs(o))) for o in outs])
+    return np.asarray(rows, dtype=np.float64)
+
+
+def trimmed_selection(maxima: np.ndarray, quantile: float, minimum: int) -> list[int]:
+    """Indices of the images whose activation maxima stay within each layer's `quantile` over all
+    images (at least the `minimum` least extreme ones), least extreme first.
+
+    The converter calibrates each tensor to the min/max over the representative images, so a few
+    images with rare large activations make the step of every tensor coarse for all the others
+    (measured: typical real frames used a tenth of their encoder tensors' int8 range). Leaving the
+    most extreme images out is percentile calibration by image selection: rare outliers clip,
+    typical frames keep a fine step.
+    """
+    if not 0.0 < quantile <= 1.0:
+        raise ValueError(f"calibration quantile {quantile} must be in (0, 1]")
+    limits = np.quantile(maxima, quantile, axis=0)
+    score = (maxima / np.maximum(limits, 1e-12)).max(axis=1)
+    order = [int(i) for i in np.argsort(score, kind="stable")]
+    within = [i for i in order if score[i] <= 1.0 + 1e-9]
+    return within if len(within) >= minimum else order[: min(minimum, len(order))]
