@@ -79,6 +79,14 @@ def test_scale_intrinsics_keeps_the_ray():
     np.testing.assert_allclose(g.pixel_to_ray(intr, 100, 50), g.pixel_to_ray(half, 50, 25), atol=1e-12)
 
 
+def test_scale_intrinsics_of_a_distorted_lens_keeps_the_ray():
+    """Distortion acts on normalised coordinates: the same lens at half the resolution bends the
+    same ray the same way (the coefficients do not change with the image size)."""
+    intr = g.make_intrinsics(640, 480, fx=500, fy=510, cx=300, cy=250, distortion=[-0.2, 0.05, 0.001, -0.001])
+    half = g.scale_intrinsics(intr, 320, 240)
+    np.testing.assert_allclose(g.pixel_to_ray(intr, 40, 30), g.pixel_to_ray(half, 20, 15), atol=1e-9)
+
+
 def test_distortion_is_undistorted():
     dist = (-0.2, 0.05, 0.001, -0.001, 0.0)
     intr = _intr(dist)

@@ -4,11 +4,24 @@ showed rounding changes at a right shift of 1 slipping through)."""
 
 from __future__ import annotations
 
+import math
+from fractions import Fraction
+
 import numpy as np
 import pytest
 from test_kernels_quant import ref_mbqm, ref_rdbpot, ref_srdhm
 
-from payload.model.kernels.quant import INT32_MAX, INT32_MIN, mbqm, mbqm_fast, rdbpot, srdhm, wrap32
+from payload.model.kernels.quant import (
+    INT32_MAX,
+    INT32_MIN,
+    f32,
+    mbqm,
+    mbqm_fast,
+    rdbpot,
+    single_rounding_mbqm,
+    srdhm,
+    wrap32,
+)
 
 EDGE = [0, 1, -1, 2, -2, 3, -3, 5, -5, 7, -7, 2**15 + 1, -(2**15) - 1, 2**30, -(2**30), 2**30 + 3,
         INT32_MAX, INT32_MIN, INT32_MAX - 1, INT32_MIN + 1]  # fmt: skip
@@ -81,3 +94,26 @@ def test_rdbpot_ties_on_both_sides_of_zero():
     x = np.array([-1, 0, 1, -2, 2, -3, 3, -4, 4, -5, 5, -6, 6])
     for e in (0, 1, 2, 31):
         assert rdbpot(x, e).tolist() == [ref_rdbpot(int(v), e) for v in x]
+
+
+def test_single_rounding_is_x_times_the_real_multiplier_rounded_once_with_ties_up():
+    """Spec 1.4: y = round(x * M / 2^(31-s)), one rounding, ties toward +inf (exact fractions)."""
+    grid = [
+        (x, m, s)
+        for s in range(-31, 31)
+        for m in (0, 1, 2**30, 2**30 + 1, 1518500250, INT32_MAX)
+        for x in [*EDGE, 6, -6, 2**20 + 2**19]
+    ]
+    want = [math.floor(Fraction(x * m, 2 ** (31 - s)) + Fraction(1, 2)) for x, m, s in grid]
+    x, m, s = (np.array(c, np.int32) for c in zip(*grid, strict=True))  # int32 in, as from a GEMM
+    assert single_rounding_mbqm(x, m, s).tolist() == want
+    assert single_rounding_mbqm(-3, 2**30, 0).tolist() == -1  # -1.5 rounds up, not away from zero
+    assert single_rounding_mbqm(3, 2**30, 0).tolist() == 2
+
+
+def test_f32_is_the_nearest_float32():
+    assert f32(1 + 2**-23) == 1 + 2**-23  # representable: kept
+    assert f32(1 + 2**-25) == 1.0  # below float32 resolution: rounded to nearest
+    assert f32(1 + 3 * 2**-25) == 1 + 2**-23
+    assert f32(0.1) == 13421773 * 2**-27  # the float32 nearest 0.1
+    assert isinstance(f32(0.1), float)

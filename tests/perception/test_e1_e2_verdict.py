@@ -132,3 +132,5 @@ def test_site_vote_is_the_fraction_of_safe_frames():
     assert video_verdict(0.5) and not video_verdict(0.49)
     v.reset()
     assert v.frames == 0
+    v.update(False)
+    assert v.prediction == 0.0 and not v.verdict  # after a reset only the frames since count

@@ -288,3 +288,30 @@ def test_each_change_of_reason_is_logged_once(caplog):
         "decision: no target: no pixel is safe enough",
         "decision: no target: E2 history not yet full",
     ]
+
+
+def test_a_fresh_policy_has_decided_nothing():
+    p = policy()
+    assert p.square_safe is None  # no verdict before the first frame
+    assert p.no_target_reason == "" and p.gate_reason == ""
+
+
+def test_any_positive_clearance_in_metres_is_used():
+    p = policy(config(min_clearance_m=0.5))
+    perc = StandInPerception(decision())
+    p.decide(frame(), None, perc, T)
+    assert perc.calls[0]["min_clear"] == pytest.approx(0.5 * FX / HEIGHT)
+    p = policy(config(min_clearance_m=0.5), telemetry(height=None))
+    assert p.decide(frame(), None, StandInPerception(decision()), T) is None
+    assert p.no_target_reason == "min_clearance_m set but no height known"
+
+
+def test_the_configured_limits_bound_the_target():
+    """A 20 deg roll is within the default 45 deg tilt limit, not within a configured 10 deg one."""
+    tel = telemetry(roll=math.radians(20.0))
+    assert policy(config(), tel).decide(frame(), None, StandInPerception(decision()), T) is not None
+    cfg = config()
+    cfg.limits.max_tilt_deg = 10.0
+    p = policy(cfg, tel)
+    assert p.decide(frame(), None, StandInPerception(decision()), T) is None
+    assert p.no_target_reason == "vehicle tilted beyond limits.max_tilt_deg"

@@ -278,3 +278,37 @@ def test_statustext_exact_text_and_severity():
     _, m = _wire(mm.statustext(mm.SEVERITY["info"], "é" + "y" * 60))  # non-ASCII is replaced, not fatal
     assert m.text == "PLD: ?" + "y" * 44 and len(m.text) == mm.STATUSTEXT_MAX
     assert mm.SEVERITY == {"critical": 2, "error": 3, "warning": 4, "notice": 5, "info": 6}
+
+
+TIME = "LANDING_TARGET time_usec must be a positive capture time"
+
+
+@pytest.mark.parametrize(
+    "bad, why",
+    [
+        (lambda: mm.landing_target_angles(0, "BODY_FRD", 0.1, 0.1), TIME),
+        (lambda: mm.landing_target_local_ned(-1, (1.0, 0.0, 0.0), 5.0), TIME),
+        (
+            lambda: mm.landing_target_angles(1, "BODY_FRD", math.nan, 0.1),
+            "LANDING_TARGET angles must be finite",
+        ),
+        (
+            lambda: mm.landing_target_angles(1, "BODY_FRD", 0.1, 0.1, -1.0),
+            "LANDING_TARGET distance must be finite and >= 0",
+        ),
+        (
+            lambda: mm.landing_target_local_ned(1, (1.0, 0.0, 0.0), 0.0),
+            "LOCAL_NED LANDING_TARGET needs a finite position and a distance > 0",
+        ),
+        (
+            lambda: mm.landing_target_local_ned(1, (0.0, 0.0, 0.0), 5.0),
+            "refusing a zero LANDING_TARGET position",
+        ),
+    ],
+)
+def test_each_refusal_says_which_value_is_wrong(bad, why):
+    """The service logs the builder's refusal as the reason a target was not sent: the whole line
+    names the value at fault in the message's own field names."""
+    with pytest.raises(ValueError) as exc:
+        bad()
+    assert str(exc.value) == why
