@@ -136,3 +136,81 @@ def test_exact_fallback_never_returns_a_pixel_below_the_minimum():
     assert _fallback_exact(safe, 2.3) is None
     c = _fallback_exact(safe, 1.0)  # a lower minimum: the centre block is in the tie band and wins
     assert (c.x, c.y, c.clearance) == (10, 10, 2.0)
+
+
+def _oracle_fallback(safe: np.ndarray, min_clear: float):
+    """The fallback's rule on a brute-force exact clearance: among pixels within TIE_PX of the best
+    clearance (never below the minimum), the one nearest the image centre ((w-1)/2, (h-1)/2), the
+    first in row-major order on a tie; None when even the best is under the minimum or nothing is safe.
+    The comparison is done in float32 like the transform's values, so both sides see the same band."""
+    from payload.perception.landing import TIE_PX
+
+    exact = brute_clearance(safe)
+    d32 = exact.astype(np.float32)
+    best = float(d32.max())
+    if best < min_clear or best <= 0:
+        return None
+    h, w = safe.shape
+    ys, xs = np.nonzero(d32 >= max(best - TIE_PX, min_clear))
+    far = [(x - (w - 1) / 2) ** 2 + (y - (h - 1) / 2) ** 2 for x, y in zip(xs, ys, strict=True)]
+    i = far.index(min(far))
+    x, y = int(xs[i]), int(ys[i])
+    return (x, y, float(exact[y, x])) if exact[y, x] >= min_clear else None
+
+
+def _random_masks(n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        h, w = (int(v) for v in rng.integers(3, 25, 2))
+        if rng.random() < 0.5:
+            yield rng.random((h, w)) < rng.uniform(0.5, 0.97)  # scattered hazards
+        else:
+            m = np.ones((h, w), bool)
+            for _ in range(int(rng.integers(0, 5))):
+                y, x = int(rng.integers(0, h)), int(rng.integers(0, w))
+                m[y : y + int(rng.integers(1, 8)), x : x + int(rng.integers(1, 8))] = False
+            yield m
+
+
+@pytest.mark.parametrize("min_clear", [0.0, 0.5, 1.0, 1.7, 2.6, 3.3])
+def test_exact_fallback_follows_the_rule_on_a_brute_force_transform(min_clear):
+    from payload.perception.landing import _fallback_exact
+
+    for safe in _random_masks(120, seed=round(min_clear * 10)):
+        got = _fallback_exact(safe, min_clear)
+        want = _oracle_fallback(safe, min_clear)
+        if want is None:
+            assert got is None, safe.astype(int)
+        else:
+            assert got is not None, safe.astype(int)
+            assert (got.x, got.y) == want[:2], safe.astype(int)
+            assert got.clearance == pytest.approx(want[2], abs=1e-9)
+
+
+def test_exact_fallback_edge_cases():
+    from payload.perception.landing import _fallback_exact
+
+    assert _fallback_exact(np.zeros((5, 5), bool), 0.0) is None  # nothing safe is never a target
+    one = np.zeros((5, 5), bool)
+    one[1, 3] = True
+    assert _fallback_exact(one, 0.5) == choose_landing_pixel(one, 0.5)  # a lone safe pixel: clearance 1
+    c = _fallback_exact(one, 0.5)
+    assert (c.x, c.y, c.clearance) == (3, 1, 1.0)
+    c = _fallback_exact(np.ones((5, 5), bool), 3.0)  # the best clearance is exactly the minimum
+    assert (c.x, c.y, c.clearance) == (2, 2, 3.0)
+    assert _fallback_exact(np.ones((5, 5), bool), 3.0001) is None
+
+
+def test_exact_fallback_rechecks_the_float32_transform_against_the_exact_clearance():
+    """float32(sqrt 5) = 2.23606801 is above sqrt 5 = 2.23606798: a minimum between the two passes
+    the transform's test but not the exact one, and the exact one decides (uncertain means unsafe)."""
+    from payload.perception.landing import _fallback_exact
+
+    safe = np.zeros((21, 21), bool)
+    yy, xx = np.mgrid[0:21, 0:21]
+    safe[(yy - 10) ** 2 + (xx - 10) ** 2 <= 4] = True  # a radius-2 disk: best clearance sqrt(5)
+    assert float(np.float32(5**0.5)) > 2.236068 > 5**0.5
+    assert _fallback_exact(safe, 2.236068) is None
+    assert choose_landing_pixel(safe, 2.236068) is None
+    c = _fallback_exact(safe, 5**0.5)
+    assert (c.x, c.y, c.clearance) == (10, 10, 5**0.5)
