@@ -101,6 +101,14 @@ def test_slant_distance():
     assert g.slant_distance([0, 0, 1], 10.0) == pytest.approx(10.0)
     assert g.slant_distance([1, 0, 1], 10.0) == pytest.approx(10.0 * math.sqrt(2))
     assert g.slant_distance([1, 0, -1], 10.0) == math.inf
+    assert g.slant_distance([1, 0, 0], 10.0) == math.inf  # a horizontal ray never meets the ground
+
+
+def test_tangents_need_a_ray_below_the_vehicle():
+    assert g.tangents_from_ray([0.2, -0.1, 2.0]) == pytest.approx((-0.05, -0.1))
+    for r in ([0.1, 0.2, 0.0], [0.1, 0.2, -1.0]):  # horizontal, upward: no tangent exists
+        with pytest.raises(ValueError, match=r"^ray does not point below the vehicle \(z <= 0\)$"):
+            g.tangents_from_ray(r)
 
 
 def test_gimbal_stabilised_equals_fixed_when_vehicle_level():

@@ -51,9 +51,10 @@ def test_resolve_thresholds_edges_and_messages():
     assert resolve_thresholds(0.0, -1) == (0.0, 1.0)
     assert resolve_thresholds(0.7, 0.0) == (0.7, 0.0)
     assert resolve_thresholds(1.0, 1.0) == (1.0, 1.0)
-    with pytest.raises(ConfigError, match="theta_safe"):
+    # the user's one error line names the setting by its config key
+    with pytest.raises(ConfigError, match=r"^theta_safe: 1.5 is outside \[0, 1\]$"):
         resolve_thresholds(1.5, -1)
-    with pytest.raises(ConfigError, match="theta_danger"):
+    with pytest.raises(ConfigError, match=r"^theta_danger: 1.01 is outside \[0, 1\]$"):
         resolve_thresholds(0.5, 1.01)
 
 
