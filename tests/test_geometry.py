@@ -203,3 +203,88 @@ def test_pixel_to_angles_round_trip_through_body_and_frames(u, v, g_roll, g_pitc
     )
     # LOCAL_FRD straight from the gimbal agrees with levelling the body ray
     np.testing.assert_allclose(g.local_frd_from_gimbal(g_roll, g_pitch, g_yaw) @ r_m, r_l, atol=1e-9)
+
+
+# --- the edges of every input (from mutation testing: each check must refuse exactly what it says) ---
+
+
+def test_field_of_view_must_lie_strictly_between_0_and_180_deg():
+    assert g.focal_from_fov(100, 0.5) == pytest.approx(50 / math.tan(math.radians(0.25)))
+    assert g.focal_from_fov(100, 179.5) == pytest.approx(50 / math.tan(math.radians(89.75)))
+    for fov in (0.0, -10.0, 180.0, 180.5):
+        with pytest.raises(ValueError, match=rf"^field of view {fov} deg must be in \(0, 180\)$"):
+            g.focal_from_fov(100, fov)
+
+
+def test_intrinsics_need_a_positive_size_in_each_dimension():
+    one = g.make_intrinsics(1, 1, fx=1.0)  # the smallest image
+    assert (one.width, one.height, one.cx, one.cy) == (1, 1, 0.5, 0.5)
+    for w, h in ((0, 10), (10, 0), (-1, 10), (10, -1), (0, 0)):
+        with pytest.raises(ValueError, match=rf"^image size {w}x{h} must be positive$"):
+            g.make_intrinsics(w, h, fx=100.0)
+
+
+def test_any_positive_focal_length_centre_or_field_of_view_is_used_as_given():
+    intr = g.make_intrinsics(640, 480, fx=2.0, fy=1.0, cx=1.0, cy=1.0)  # 0 means "not given", 1 is a value
+    assert (intr.fx, intr.fy, intr.cx, intr.cy) == (2.0, 1.0, 1.0, 1.0)
+    intr = g.make_intrinsics(640, 480, hfov_deg=1.0)
+    assert intr.fx == pytest.approx(g.focal_from_fov(640, 1.0)) and intr.fy == intr.fx  # square pixels
+    intr = g.make_intrinsics(640, 480, hfov_deg=60.0, vfov_deg=1.0)
+    assert intr.fy == pytest.approx(g.focal_from_fov(480, 1.0))  # a vertical FOV sets fy from the height
+    intr = g.make_intrinsics(640, 480, hfov_deg=60.0, vfov_deg=50.0)
+    assert intr.fy == pytest.approx(240 / math.tan(math.radians(25.0)))
+    with pytest.raises(ValueError, match=r"^need fx or hfov_deg$"):
+        g.make_intrinsics(640, 480, hfov_deg=0.0)
+
+
+def test_distortion_takes_the_opencv_coefficient_counts_only():
+    for n in (0, 4, 5, 8, 12, 14):
+        assert len(g.make_intrinsics(64, 48, fx=50.0, distortion=[0.0] * n).distortion) == n
+    for n in (1, 3, 6, 9, 13, 15):
+        with pytest.raises(ValueError, match=rf"^distortion needs 4, 5, 8, 12 or 14 coefficients, got {n}$"):
+            g.make_intrinsics(64, 48, fx=50.0, distortion=[0.0] * n)
+
+
+def test_integer_pixels_and_rays_work_through_a_distorted_lens():
+    """Callers pass ints (a pixel index, the axis (0, 0, 1)); OpenCV only takes floating point."""
+    intr = g.make_intrinsics(640, 480, fx=500, fy=500, cx=320, cy=240, distortion=[-0.2, 0.05, 0.001, -0.001])
+    np.testing.assert_allclose(g.pixel_to_ray(intr, 320, 240), [0.0, 0.0, 1.0], atol=1e-12)
+    assert g.ray_to_pixel(intr, [0, 0, 1]) == pytest.approx((320.0, 240.0))
+    u, v = g.ray_to_pixel(intr, [1, 1, 4])
+    np.testing.assert_allclose(g.pixel_to_ray(intr, u, v), [0.25, 0.25, 1.0], atol=1e-9)
+
+
+@pytest.mark.parametrize("z", [0.0, -1.0])
+def test_rays_that_do_not_reach_the_image_or_the_ground_are_refused(z):
+    intr = g.make_intrinsics(640, 480, fx=500.0)
+    with pytest.raises(ValueError, match=r"^ray points away from the image plane \(z <= 0\)$"):
+        g.ray_to_pixel(intr, [0.1, 0.1, z])
+    with pytest.raises(ValueError, match=r"^ray does not point below the vehicle \(z <= 0\)$"):
+        g.angles_from_ray([0.1, 0.1, z])
+
+
+def test_a_zero_vector_has_no_direction():
+    assert g.unit([0, 3, 4]).tolist() == [0.0, 0.6, 0.8]
+    with pytest.raises(ValueError, match=r"^zero vector has no direction$"):
+        g.unit([0.0, 0.0, 0.0])
+
+
+def test_a_quaternion_of_zero_or_non_finite_length_is_refused_by_name():
+    for q in ((0.0, 0.0, 0.0, 0.0), (math.nan, 0.0, 0.0, 1.0), (math.inf, 0.0, 0.0, 0.0)):
+        with pytest.raises(ValueError, match=r"^quaternion \(.*\) is not a rotation$"):
+            g.quaternion_to_rotation(q)
+
+
+@pytest.mark.parametrize("pitch", [-math.pi / 2, math.pi / 2])
+@pytest.mark.parametrize("yaw", [0.0, 0.7, -2.5])
+def test_a_gimbal_straight_down_or_up_from_a_quaternion_puts_roll_into_yaw(pitch, yaw):
+    """At pitch +-90 deg roll and yaw turn about one axis: rpy_from_rotation reports roll 0 and the
+    whole turn as yaw, and never fails on the rounding of a quaternion's matrix (|r20| a hair above 1)."""
+    from tests.oracles.geometry import gimbal_quaternion_wxyz
+
+    r = g.quaternion_to_rotation(gimbal_quaternion_wxyz(0.0, pitch, yaw))
+    roll, p, y = g.rpy_from_rotation(r)
+    assert roll == 0.0 and p == pytest.approx(pitch, abs=1e-7)
+    np.testing.assert_allclose(g.rotation_rpy(roll, p, y), r, atol=1e-7)
+    for r2 in (r, r * (1 + 4e-16)):  # |r20| rounded above 1 in either direction
+        assert math.isfinite(g.rpy_from_rotation(r2)[1])
