@@ -14,9 +14,11 @@ from test_kernels_quant import ref_mbqm, ref_rdbpot, ref_srdhm
 from payload.model.kernels.quant import (
     INT32_MAX,
     INT32_MIN,
+    activation_range,
     f32,
     mbqm,
     mbqm_fast,
+    quantize_multiplier,
     rdbpot,
     single_rounding_mbqm,
     srdhm,
@@ -117,3 +119,32 @@ def test_f32_is_the_nearest_float32():
     assert f32(1 + 3 * 2**-25) == 1 + 2**-23
     assert f32(0.1) == 13421773 * 2**-27  # the float32 nearest 0.1
     assert isinstance(f32(0.1), float)
+
+
+def test_quantize_multiplier_rounds_half_away_from_zero_on_both_signs():
+    """Spec 1.6: M = round_half_away(q * 2^31). q = 0.5 + 2^-32 puts q * 2^31 exactly on a half."""
+    assert quantize_multiplier(0.5 + 2**-32) == (2**30 + 1, 0)
+    assert quantize_multiplier(-(0.5 + 2**-32)) == (-(2**30 + 1), 0)
+    assert quantize_multiplier(0.5 + 2**-33) == (2**30, 0)  # below the half: down
+
+
+@pytest.mark.parametrize("exp", [-2, 0, 1])
+def test_a_multiplier_that_rounds_up_to_2_pow_31_moves_to_the_next_power_of_two(exp):
+    """q * 2^31 rounding to 2^31 becomes M = 2^30 with the exponent one up, whatever the exponent."""
+    m, s = quantize_multiplier((1 - 2**-33) * 2.0**exp)
+    assert (m, s) == (2**30, exp + 1)
+    assert m * 2.0 ** (s - 31) == 2.0**exp
+
+
+def test_multipliers_below_2_pow_minus_32_flush_to_zero():
+    assert quantize_multiplier(2**-32) == (2**30, -31)  # s = -31: the smallest kept
+    assert quantize_multiplier(2**-33) == (0, 0)  # s = -32: flushed
+    assert quantize_multiplier(0.0) == (0, 0)
+
+
+def test_refusals_name_the_bad_value():
+    for d in (float("nan"), float("inf")):
+        with pytest.raises(ValueError, match=rf"^real multiplier {d} is not finite$"):
+            quantize_multiplier(d)
+    with pytest.raises(ValueError, match=r"^unsupported fused activation TANH$"):
+        activation_range("TANH", 0.1, 0, np.int8)

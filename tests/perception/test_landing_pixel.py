@@ -214,3 +214,11 @@ def test_exact_fallback_rechecks_the_float32_transform_against_the_exact_clearan
     assert choose_landing_pixel(safe, 2.236068) is None
     c = _fallback_exact(safe, 5**0.5)
     assert (c.x, c.y, c.clearance) == (10, 10, 5**0.5)
+
+
+def test_an_unsafe_pixel_has_no_clearance():
+    safe = np.ones((9, 9), bool)
+    safe[4, 4] = False
+    assert exact_clearance(safe, 4, 4) == 0.0
+    assert exact_clearance(safe, 4, 4, guess=3.0) == 0.0
+    assert exact_clearance(safe, 5, 4) == 1.0

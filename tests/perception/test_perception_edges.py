@@ -233,3 +233,36 @@ def test_zero_clearance_accepts_a_lone_safe_pixel_even_when_upsampling():
     p = Perception(META, PerceptionConfig(e1=False, e2=False, min_clearance_px=0.0, hysteresis_px=0.0), SPEC)
     d = p.decide(_result(plane), 0.0, (16, 16))
     assert d.landing_px is not None
+
+
+class _TickClock:
+    """A perf_counter that advances exactly 1 s per reading: stage timings become exact counts."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def perf_counter(self) -> float:
+        self.t += 1.0
+        return self.t
+
+
+def test_stage_timings_are_milliseconds_of_the_stage(monkeypatch):
+    from payload.perception import pipeline
+
+    monkeypatch.setattr(pipeline, "time", _TickClock())
+    ev = pipeline.SiteEvaluator(settings())
+    timings: dict[str, float] = {}
+    ones, zeros = np.ones((SIZE, SIZE), np.float32), np.zeros((SIZE, SIZE), np.float32)
+    ev.unsafe(ones, zeros, timings)
+    assert timings == {"masks": 1000.0, "e1": 1000.0, "e2": 1000.0}  # one tick (1 s) per stage
+    p = Perception(META, PerceptionConfig(), SPEC)
+    p.preprocess(np.zeros((SIZE, SIZE), np.uint8))
+    assert p.last_preprocess_ms == 1000.0
+
+
+def test_the_site_evaluator_trusts_the_model_unless_told_the_frame_cannot_be():
+    from payload.perception.pipeline import SiteEvaluator
+
+    ones, zeros = np.ones((SIZE, SIZE), np.float32), np.zeros((SIZE, SIZE), np.float32)
+    assert not SiteEvaluator(settings()).unsafe(ones, zeros).any()  # confidently safe everywhere
+    assert SiteEvaluator(settings()).unsafe(ones, zeros, all_unsafe=True).all()

@@ -6,6 +6,7 @@ Expected angles come from `tests.oracles.geometry` (closed-form pinhole + scipy 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -339,3 +340,72 @@ def test_local_ned_needs_a_height():
     low = telemetry(vehicle=(0.0, 0.0, 0.0), height=0.5, position=(1.0, 2.0, -0.5))
     tgt, why = solve(PIXEL, low, link=MavlinkConfig(px4_mode="local_ned"))
     assert why == "" and 0.5 < tgt.distance < 1.0 and tgt.position[2] == pytest.approx(0.0, abs=1e-9)
+
+
+# --- the limits at their edges, each refusal by its reason (from mutation testing) ----------------
+CENTRE = (CX, CY)
+
+
+def test_the_limits_are_inclusive_a_value_exactly_at_a_limit_is_accepted():
+    """Level vehicle, camera straight down, the centre pixel, 12 m: tilt, off-axis and off-nadir
+    angles are exactly 0 and the slant range exactly 12 m, so limits of 0 deg and 12 m still pass."""
+    at_the_edge = LimitsConfig(
+        max_tilt_deg=0.0, max_off_nadir_deg=0.0, max_off_axis_deg=0.0, max_distance_m=12.0
+    )
+    tgt, why = solve(CENTRE, telemetry(vehicle=(0.0, 0.0, 0.0)), limits=at_the_edge)
+    assert why == "" and tgt.distance == 12.0
+    assert (tgt.angle_x, tgt.angle_y) == pytest.approx((0.0, 0.0), abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("pixel", "roll_deg", "limits", "why"),
+    [
+        ((0.0, 0.0), 0.0, dict(max_off_axis_deg=10.0), "landing ray outside the camera's usable cone"),
+        (CENTRE, 30.0, dict(max_tilt_deg=20.0), "vehicle tilted beyond limits.max_tilt_deg"),
+        # the camera axis is the body's down axis: 0 deg from body z, but 30 deg from the vertical
+        (CENTRE, 30.0, dict(max_off_nadir_deg=20.0), "landing ray too far off nadir"),
+        (CENTRE, 0.0, dict(max_distance_m=11.9), "target beyond limits.max_distance_m"),
+    ],
+)
+def test_each_limit_refuses_with_its_own_reason(pixel, roll_deg, limits, why):
+    lim = dataclasses.replace(WIDE, **limits)
+    tel = telemetry(vehicle=(math.radians(roll_deg), 0.0, 0.0))
+    assert solve(pixel, tel, limits=WIDE)[0] is not None  # within the wide limits: a target
+    tgt, reason = solve(pixel, tel, limits=lim)
+    assert tgt is None and reason == why
+
+
+def test_a_levelled_gimbal_with_no_vehicle_attitude_gives_a_local_frd_target_without_a_body_ray():
+    """LOCAL_FRD needs only the gimbal's horizon-referenced pose; the body ray needs the attitude."""
+    tel = telemetry(gimbal=(0.0, -math.pi / 2, 0.0))
+    tgt, why = solve(PIXEL, tel, link=MavlinkConfig(frame="LOCAL_FRD"), limits=WIDE)
+    assert why == "" and tgt.frame == "LOCAL_FRD" and tgt.ray_body is None
+    assert solve(PIXEL, tel, limits=WIDE) == (None, "no vehicle attitude near the exposure time")  # BODY_FRD
+
+
+def test_the_configured_distortion_reaches_the_intrinsics():
+    cam = CameraConfig(hfov_deg=HFOV, distortion=[-0.2, 0.05, 0.001, -0.001])
+    assert intrinsics_for(cam, W, H).distortion == (-0.2, 0.05, 0.001, -0.001)
+
+
+def test_angle_between_directions():
+    from payload.service.targeting import _angle_deg
+
+    assert _angle_deg((0, 0, 5), (0.0, 0.0, 1.0)) == 0.0  # lengths do not matter
+    assert _angle_deg((3.0, 0.0, 3.0), (0.0, 0.0, 0.5)) == pytest.approx(45.0)
+    assert _angle_deg((2.0, 0.0, 0.0), (0.0, 0.0, 7.0)) == pytest.approx(90.0)
+    assert _angle_deg((0.0, 0.0, -1.0), (0.0, 0.0, 3.0)) == 180.0
+    # v.v / (|v| |v|) rounds a hair beyond +-1 for these: clipped, never NaN
+    up, down = (
+        (0.6066357757671799, 0.7294965609839984, 0.5436249914654229),
+        (0.9808353387762301, 0.6855419844806947, 0.6504592762678163),
+    )
+    assert _angle_deg(up, up) == 0.0
+    assert _angle_deg(down, tuple(-c for c in down)) == 180.0
+    for bad in (
+        (0.0, 0.0, 0.0),
+        (math.nan, 0.0, 1.0),
+        (math.inf, 0.0, 1.0),
+    ):  # no direction: outside every cone
+        assert _angle_deg(bad, (0.0, 0.0, 1.0)) == 180.0
+        assert _angle_deg((0.0, 0.0, 1.0), bad) == 180.0
