@@ -222,3 +222,90 @@ def test_an_unsafe_pixel_has_no_clearance():
     assert exact_clearance(safe, 4, 4) == 0.0
     assert exact_clearance(safe, 4, 4, guess=3.0) == 0.0
     assert exact_clearance(safe, 5, 4) == 1.0
+
+
+def _oracle_choice(safe: np.ndarray, min_clear: float):
+    """The module doc's rule, written out with a brute-force exact clearance: candidates are the
+    pixels whose chamfer estimate (OpenCV's 5x5 L2 mask) is within TIE_PX of the best, taken
+    nearest the centre first (equal distances in row-major order); the first 8 are verified exactly
+    and the first with exact clearance >= the minimum wins; else the exact fallback's rule."""
+    import cv2
+
+    from payload.perception.landing import TIE_PX
+
+    if not safe.any():
+        return None
+    h, w = safe.shape
+    padded = np.zeros((h + 2, w + 2), np.uint8)
+    padded[1:-1, 1:-1] = safe
+    chamfer = cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1]
+    best = float(chamfer.max())
+    exact = brute_clearance(safe)
+    cands = sorted(
+        ((x - (w - 1) / 2) ** 2 + (y - (h - 1) / 2) ** 2, y, x)
+        for y, x in zip(*np.nonzero(chamfer >= best - TIE_PX), strict=True)
+    )
+    for _, y, x in cands[:8]:
+        if exact[y, x] >= min_clear:
+            return (int(x), int(y), float(exact[y, x]))
+    return _oracle_fallback(safe, min_clear)
+
+
+@pytest.mark.parametrize("min_clear", [0.0, 1.0, 1.5, 2.0, 2.5, 3.0])
+def test_the_landing_pixel_follows_the_rule_on_random_masks(min_clear):
+    for safe in _random_masks(150, seed=100 + round(min_clear * 10)):
+        got = choose_landing_pixel(safe, min_clear)
+        want = _oracle_choice(safe, min_clear)
+        assert (None if got is None else (got.x, got.y)) == (None if want is None else want[:2]), safe.astype(
+            int
+        )
+        if got is not None:
+            assert got.clearance == pytest.approx(want[2], abs=1e-9)
+
+
+def test_the_centre_is_the_middle_of_the_rows_too():
+    """Two equal clearings one above the other, at different distances from the middle row (h-1)/2."""
+    h, w = 21, 21
+    yy, xx = np.mgrid[0:h, 0:w]
+    for upper, lower, nearest in ((7, 14, 7), (6, 13, 13)):  # middle row 10
+        safe = ((yy - upper) ** 2 + (xx - 10) ** 2 <= 4) | ((yy - lower) ** 2 + (xx - 10) ** 2 <= 4)
+        c = choose_landing_pixel(safe, 0.0)
+        assert (c.x, c.y) == (10, nearest)
+
+
+# --- the previous choice (hysteresis) --------------------------------------------------------------
+OPEN = np.ones((9, 9), bool)  # clearance = distance to the frame's outside: 5 at the centre (4, 4)
+
+
+def test_a_previous_choice_is_kept_down_to_best_minus_hysteresis_inclusive():
+    c = choose_landing_pixel(OPEN, 0.0, previous=(3.0, 4.0), hysteresis=1.0)  # clearance 4 = 5 - 1
+    assert (c.x, c.y, c.clearance) == (3, 4, 4.0)
+    c = choose_landing_pixel(OPEN, 4.0, previous=(4.0, 3.0), hysteresis=1.0)  # also exactly the minimum
+    assert (c.x, c.y) == (4, 3)
+    c = choose_landing_pixel(OPEN, 0.0, previous=(3.0, 4.0), hysteresis=0.9)
+    assert (c.x, c.y) == (4, 4)
+
+
+def test_without_hysteresis_a_previous_choice_is_kept_only_if_it_is_as_good_as_the_best():
+    assert choose_landing_pixel(OPEN, 0.0, previous=(3.0, 4.0)) == choose_landing_pixel(OPEN, 0.0)
+    c = choose_landing_pixel(OPEN, 0.0, previous=(4.4, 3.6))  # rounds to the centre itself
+    assert (c.x, c.y) == (4, 4)
+
+
+def test_a_previous_choice_on_the_first_row_or_column_can_be_kept():
+    for prev in ((0.0, 4.0), (4.0, 0.0)):
+        c = choose_landing_pixel(OPEN, 0.0, previous=prev, hysteresis=10.0)
+        assert (c.x, c.y) == prev
+
+
+@pytest.mark.parametrize("prev", [(9.0, 4.0), (4.0, 9.0), (-1.0, 4.0), (4.0, -1.0), (-0.6, 4.0)])
+def test_a_previous_choice_outside_the_mask_is_ignored(prev):
+    c = choose_landing_pixel(OPEN, 0.0, previous=prev, hysteresis=10.0)
+    assert (c.x, c.y) == (4, 4)
+
+
+def test_a_previous_choice_that_became_unsafe_is_never_kept():
+    safe = OPEN.copy()
+    safe[2, 3] = False
+    c = choose_landing_pixel(safe, 0.0, previous=(3.0, 2.0), hysteresis=100.0)
+    assert safe[c.y, c.x] and (c.x, c.y) != (3, 2)
