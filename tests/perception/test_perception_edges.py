@@ -266,3 +266,66 @@ def test_the_site_evaluator_trusts_the_model_unless_told_the_frame_cannot_be():
     ones, zeros = np.ones((SIZE, SIZE), np.float32), np.zeros((SIZE, SIZE), np.float32)
     assert not SiteEvaluator(settings()).unsafe(ones, zeros).any()  # confidently safe everywhere
     assert SiteEvaluator(settings()).unsafe(ones, zeros, all_unsafe=True).all()
+
+
+def test_bad_metadata_thresholds_tell_the_user_to_fix_the_model():
+    with pytest.raises(
+        ModelError, match=r"^model metadata theta_safe: 1.5 is outside \[0, 1\]; fix the model's \.json$"
+    ):
+        settings_from_config(PerceptionConfig(), dataclasses.replace(META, theta_safe=1.5))
+
+
+def test_e2_window_size_default_and_refusal():
+    from payload.perception.e2 import TemporalHistory
+
+    assert TemporalHistory().n == ModelMetadata().e2_history  # the paper's window, as in the metadata
+    with pytest.raises(ValueError, match=r"^E2 history 0 must be >= 1$"):
+        TemporalHistory(0)
+
+
+def test_a_logistic_head_with_two_class_names_is_refused_by_name():
+    meta = dataclasses.replace(META, classes=("danger", "safe"))
+    with pytest.raises(ModelError, match=r"a logistic head needs exactly one class name$"):
+        safe_danger(np.zeros((4, 4, 1), np.float32), meta)
+
+
+def test_a_square_of_exactly_1_is_the_whole_shorter_side_not_one_source_pixel():
+    assert square_side_mask_px(1.0, 4.0) == 1.0  # a fraction: judged as the whole shorter side
+    assert square_side_mask_px(1.5, 4.0) == 6.0  # source pixels, scaled to the mask
+
+
+def test_a_frame_size_change_is_caught_without_the_frame_itself():
+    """validate passes only the frame's shape: the gate still sees the size change."""
+    p = Perception(META, PerceptionConfig(e1=False, e2=False), SPEC)
+    safe = np.full((SIZE, SIZE), 0.9, np.float32)
+    assert p.decide(_result(safe), 0.0, (SIZE, SIZE)).gate_reason == ""
+    d = p.decide(_result(safe), 0.1, (2 * SIZE, 2 * SIZE))
+    assert d.gate_reason == "frame size changed" and d.landing_px is None
+
+
+def test_decision_timings_are_whole_stage_milliseconds_on_a_ticking_clock(monkeypatch):
+    from payload.perception import pipeline
+
+    clock = _TickClock()
+    monkeypatch.setattr(pipeline, "time", clock)
+    p = Perception(META, PerceptionConfig(), SPEC)
+    start = clock.t
+    d = p.decide(_result(np.full((SIZE, SIZE), 0.9, np.float32)), 0.0, (SIZE, SIZE))
+    readings = clock.t - start
+    stages = {k: d.timings_ms[k] for k in ("gate", "postprocess", "e1", "e2", "verdict", "landing")}
+    for name, ms in stages.items():
+        assert ms % 1000.0 == 0.0 and 1000.0 <= ms <= readings * 1000.0, (name, ms)
+    assert sum(stages.values()) <= readings * 1000.0
+
+
+def test_the_hysteresis_is_in_source_pixels():
+    """Source frames twice the mask size: hysteresis_px 4 is 2 mask pixels. A second clearing about
+    4 mask pixels better than the kept one must take over (it would not with 8 mask pixels)."""
+    p = Perception(META, PerceptionConfig(e1=False, e2=False, hysteresis_px=4.0, min_clearance_px=0.0), SPEC)
+    yy, xx = np.mgrid[0:SIZE, 0:SIZE]
+    small = (yy - 16) ** 2 + (xx - 7) ** 2 <= 9  # clearance about 3.6 mask px, left
+    big = (yy - 16) ** 2 + (xx - 22) ** 2 <= 49  # clearance about 7.6 mask px, right
+    first = p.decide(_result(np.where(small, 0.9, 0.1).astype(np.float32)), 0.0, (2 * SIZE, 2 * SIZE))
+    assert first.landing_px[0] < SIZE  # the only clearing: left half of the 64 px source
+    second = p.decide(_result(np.where(small | big, 0.9, 0.1).astype(np.float32)), 0.1, (2 * SIZE, 2 * SIZE))
+    assert second.landing_px[0] > SIZE  # 4 mask px better than the kept pixel: beyond 2 mask px
