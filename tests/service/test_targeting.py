@@ -409,3 +409,10 @@ def test_angle_between_directions():
     ):  # no direction: outside every cone
         assert _angle_deg(bad, (0.0, 0.0, 1.0)) == 180.0
         assert _angle_deg((0.0, 0.0, 1.0), bad) == 180.0
+
+
+def test_a_fixed_mount_without_vehicle_attitude_still_gives_a_body_frd_target():
+    """No attitude: the body ray is known (the mount is fixed) and judged off nadir in the body frame;
+    the slant range needs the levelled ray, so the distance is 0 (unknown)."""
+    tgt, why = solve(PIXEL, telemetry(vehicle=None), limits=LimitsConfig())
+    assert why == "" and tgt.frame == "BODY_FRD" and tgt.distance == 0.0
