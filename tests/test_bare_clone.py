@@ -24,7 +24,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 NOT_COPIED = shutil.ignore_patterns(
     ".git", ".venv", "build", "dist", "out", "*.egg-info", "__pycache__", ".pytest_cache", ".hypothesis",
-    ".ruff_cache",
+    ".ruff_cache", "mutants",
 )  # fmt: skip
 # What runs in the copy: the suite but its `slow` tests (today one 100 s TensorFlow training run
 # and one 512x512 fixture check, on generated data only). Measured on the 2-core VM under heavy
