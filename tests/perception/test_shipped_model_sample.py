@@ -3,9 +3,8 @@
 payload/data/sample.json records, per frame, the true safe fraction of the central square
 (`truth_square_px` source pixels); the truth verdict is the same majority rule the pipeline uses.
 The model runs with its own metadata and the default configuration (E1 + E2), as `payload replay`
-would. The thresholds below were measured on the model shipped when this test was written
-(models/landing_unet.tflite, trained on synthetic terrain): 94 of 100 frames agree, and 0 frames
-are called safe that are not. Re-measure them when the model changes (the emulator and LiteRT are
+would. The thresholds below were measured on the shipped model (see the comment at them).
+Re-measure them when the model changes (the emulator and LiteRT are
 bit-exact, so the numbers do not depend on the backend) and keep them no lower than measured.
 """
 
@@ -15,8 +14,13 @@ import json
 
 import pytest
 
-# measured with the real-imagery model (issue 9): 0.95, 38 of the 43 truly safe frames judged safe
-MIN_AGREEMENT = 0.90  # fraction of frames whose square verdict equals the truth
+# Measured with the real-imagery model re-converted with trimmed calibration (issue 9, sha256
+# ad268b39...) at its metadata's θs 0.7, chosen on the real validation set for the fewest unsafe
+# sites called safe: 87 of 100 frames agree, 30 of the 43 truly safe frames judged safe, 0 unsafe
+# frames judged safe (at θs 0.4: 0.98 / 41 of 43 / 0; at 0.5: 0.96). The higher θs costs safe frames,
+# never safety; the bound sits just under the measured agreement.
+MIN_AGREEMENT = 0.85  # fraction of frames whose square verdict equals the truth
+MIN_SAFE_FRAMES = 25  # truly safe frames judged safe: the sample must show landable ground (measured 30)
 MAX_FALSE_SAFE = 0  # frames judged safe whose square is truly unsafe (measured: 0)
 
 
@@ -51,3 +55,5 @@ def test_shipped_model_square_verdicts_agree_with_the_sample_truth():
     false_safe = [i for i, (g, w) in enumerate(zip(got, want, strict=True)) if g and not w]
     assert agreement >= MIN_AGREEMENT, f"agreement {agreement:.2f}"
     assert len(false_safe) <= MAX_FALSE_SAFE, f"frames judged safe but unsafe: {false_safe}"
+    safe_seen = sum(g and w for g, w in zip(got, want, strict=True))
+    assert safe_seen >= MIN_SAFE_FRAMES, f"only {safe_seen} of {sum(want)} truly safe frames judged safe"
