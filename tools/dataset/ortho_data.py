@@ -113,14 +113,16 @@ def render_ortho_pair(scene: OrthoScene, rng: np.random.Generator, opts: OrthoBu
 def _render_with_retries(scene: OrthoScene, opts: OrthoBuildOptions, i: int, tries: int = 5) -> tuple:
     """Pair `i`, drawn again with a fresh sub-seed when a draw finds no usable view (a small image's
     unlucky aims), so one bad draw never stops a long build; the last failure is raised."""
-    for attempt in range(tries):
-        seed = [opts.seed, i, 7] if attempt == 0 else [opts.seed, i, 7, attempt]
+
+    def rng(attempt: int) -> np.random.Generator:  # the first draw keeps the original seed
+        return np.random.default_rng([opts.seed, i, 7] + ([attempt] if attempt else []))
+
+    for attempt in range(tries - 1):
         try:
-            return render_ortho_pair(scene, np.random.default_rng(seed), opts)
+            return render_ortho_pair(scene, rng(attempt), opts)
         except ValueError:
-            if attempt == tries - 1:
-                raise
-    raise AssertionError("unreachable")
+            continue
+    return render_ortho_pair(scene, rng(tries - 1), opts)
 
 
 def build_ortho(
