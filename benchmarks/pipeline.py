@@ -27,7 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from payload.config import Config, PerceptionConfig
+from payload.config import Config, FrameGateConfig, PerceptionConfig
 from payload.model.backend import Backend, InferenceResult, TensorSpec
 from payload.model.metadata import ModelMetadata, load_metadata
 from payload.paths import default_model
@@ -65,12 +65,16 @@ def median_ms(samples: list[float]) -> float:
     return statistics.median(samples)
 
 
-def stage_costs(frames: list[np.ndarray], probs: list[np.ndarray], video: Path) -> dict[str, float]:
+def stage_costs(
+    frames: list[np.ndarray], probs: list[np.ndarray], video: Path, gate: bool = True
+) -> dict[str, float]:
+    """Median ms of each stage; `gate` False measures the stages as they were before the frame gate."""
     from payload.perception.annotate import annotate
     from payload.perception.pipeline import Perception
 
     spec = TensorSpec("image", (1, M, M, 1), np.dtype(np.uint8), 1 / 255, 0)
-    perception = Perception(ModelMetadata(), PerceptionConfig(theta_safe=0.5), spec)
+    gate_cfg = FrameGateConfig(enabled=gate)
+    perception = Perception(ModelMetadata(), PerceptionConfig(theta_safe=0.5), spec, gate_cfg)
     t: dict[str, list[float]] = {
         k: []
         for k in ("decode", "preprocess", "gate", "postprocess", "e1", "e2", "verdict", "landing", "annotate")
@@ -171,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=3, help="alternating bare/replay rounds (medians)")
     ap.add_argument("--skip-throughput", action="store_true")
+    ap.add_argument("--no-gate", action="store_true", help="frame gate off: the stages as before the gate")
     args = ap.parse_args(argv)
     frames = synthetic_frames(args.frames)
     probs = synthetic_probabilities(args.frames)
@@ -180,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         for f in frames:
             writer.write(f)
         writer.release()
-        costs = stage_costs(frames, probs, video)
+        costs = stage_costs(frames, probs, video, gate=not args.no_gate)
         print(f"per-stage median ms, {W}x{H} source -> {M}x{M} model, {args.frames} frames")
         cpu = costs.pop("cpu_preprocess_to_landing")
         for k, v in costs.items():
@@ -189,6 +194,10 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"  preprocess..landing {core:.3f} ms wall (target < 5 ms: {'met' if core < 5 else 'NOT met'}), "
             f"{cpu:.3f} ms CPU time of the calling thread (OpenCV may use a second thread)"
+        )
+        print(
+            f"  preprocess..landing without the frame gate {core - costs['gate']:.3f} ms wall "
+            "(the figure comparable with trees before the gate)"
         )
         print(f"  load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (load inflates wall times)")
         if args.skip_throughput:
