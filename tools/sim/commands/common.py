@@ -94,7 +94,6 @@ def fly_all(
     and write the report; the exit status (0 all flown, 1 a flight failed, 2 with one line on bad input)."""
     from ..autopilot import missing_reason
     from ..harness import Scenario, fly
-    from ..metrics import aggregate
     from ..picture import draw
 
     for ap in autopilots:
@@ -141,12 +140,22 @@ def fly_all(
                     )
                 )
                 print(f"{ap} seed {seed} {'payload' if with_payload else 'control'}: {summary}", flush=True)
+                write_report(args, landings)  # after each landing: an interrupted bench keeps them
                 if pictures is not None and "error" not in rec:
                     draw(
                         scene,
                         rec,
                         pictures / f"sim-{ap}-{seed}-{'payload' if with_payload else 'control'}.png",
                     )
+    report = write_report(args, landings)
+    print(json.dumps(report["aggregate"], indent=1))
+    return 0 if all("error" not in r for r in landings) else 1
+
+
+def write_report(args: argparse.Namespace, landings: list[dict]) -> dict:
+    """The report of the landings so far; written to --report (replaced whole, never half-written)."""
+    from ..metrics import aggregate
+
     report = {
         "command": args.command,
         "scene": args.scene,
@@ -155,6 +164,7 @@ def fly_all(
     }
     if args.report:
         args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text(json.dumps(report, indent=1))
-    print(json.dumps(report["aggregate"], indent=1))
-    return 0 if all("error" not in r for r in landings) else 1
+        tmp = args.report.with_name(args.report.name + ".tmp")
+        tmp.write_text(json.dumps(report, indent=1))
+        tmp.replace(args.report)
+    return report
