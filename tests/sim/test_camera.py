@@ -94,3 +94,33 @@ def test_known_model_output_is_the_logistic_of_the_pixel():
     p = it.get_tensor(it.get_output_details()[0]["index"]).astype(float) / 256.0
     expect = 1.0 / (1.0 + np.exp(-SLOPE * (x.astype(float) - 128.0)))
     assert np.abs(p - expect).max() <= 1.5 / 256
+
+
+@pytest.mark.shared("data/real/deepforest/2019_BLAN_3_751000_4330000_image_crop.jpg")
+def test_ortho_scene_keeps_the_label_files_classes_and_resolution():
+    """`--scene ortho:LABELS.json`: the pasture labels' bush is unsafe, open pasture safe, 0.1 m a cell,
+    home at the image centre (image pixel (x, y) is at north = (512 - y) * 0.1, east = (x - 512) * 0.1)."""
+    from pathlib import Path
+
+    from tools.sim.scene import ortho
+
+    labels = Path(__file__).resolve().parents[2] / "tools/realdata/labels/df-blan-pasture.json"
+    sc = ortho(labels)
+    assert sc.name == "ortho:df-blan-pasture" and sc.res_m == 0.1 and sc.safe.shape == (1024, 1024)
+
+    def at(x: float, y: float) -> tuple[bool, float]:
+        return sc.lookup((512 - y) * 0.1, (x - 512) * 0.1)
+
+    assert at(455, 468)[0] is False  # the labeller's "isolated reddish bush" site
+    safe, clearance = at(300, 300)  # open pasture, the labeller's "pasture-nw" site
+    assert safe and clearance > 5.0
+    assert 0.7 < sc.safe.mean() < 0.95  # mostly pasture, the bushes and their margins unsafe
+
+
+def test_ortho_scene_with_a_bad_label_file_is_a_value_error(tmp_path):
+    from tools.sim.scene import ortho
+
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(ValueError, match="bad.json"):
+        ortho(bad)

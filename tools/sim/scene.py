@@ -184,6 +184,25 @@ def random_pad_centre(seed: int, min_m: float = 5.0, max_m: float = 8.0) -> tupl
     return round(float(r * np.cos(a)), 2), round(float(r * np.sin(a)), 2)
 
 
+def ortho(labels_path: Path, data_root: Path | None = None) -> SimScene:
+    """A real orthophoto with its hand-drawn labels (`tools/realdata/labels/*.json`: safe and unsafe
+    polygons, default unsafe) at the label file's ground resolution, home at the image centre. Pixels
+    without imagery (black fill) are unsafe. `data_root` defaults to tools.dataset's ../shared/data/real."""
+    from tools.dataset.commands.common import REAL_DATA
+    from tools.dataset.ortho import LabelError, label_raster, load_labels, no_data
+
+    try:
+        labels = load_labels(labels_path, data_root or REAL_DATA)
+    except LabelError as exc:
+        raise ValueError(str(exc)) from None
+    image = cv2.imread(str(labels.image), cv2.IMREAD_COLOR)
+    if image is None:
+        raise ValueError(f"scene {labels.image}: OpenCV cannot read this image")
+    valid = ~no_data(image.astype(np.float32) / 255.0)
+    safe = (label_raster(labels.regions, image.shape[:2]) > 0) & valid
+    return centred(f"ortho:{labels.scene}", image, safe, labels.gsd_m)
+
+
 def from_files(image_path: Path, safe_path: Path, res_m: float) -> SimScene:
     """A scene from a top-down image and a mask (255 safe) of the same size, home at the centre."""
     image = cv2.imread(str(image_path), cv2.IMREAD_COLOR)

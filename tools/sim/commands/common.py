@@ -22,11 +22,14 @@ def scene_for(spec: str, seed: int):
         return sc.bright_pad_scene(seed, pad_centre_ne=sc.random_pad_centre(seed))
     if spec.startswith("survey:"):
         return sc.survey(Path(spec[len("survey:") :]), seed)
+    if spec.startswith("ortho:"):
+        return sc.ortho(Path(spec[len("ortho:") :]))
     parts = spec.split(",")
     if len(parts) == 3:
         return sc.from_files(Path(parts[0]), Path(parts[1]), float(parts[2]))
     raise ValueError(
-        f"--scene {spec!r}: expected procedural, pad, survey:CLOUD.laz or IMAGE.png,MASK.png,METRES_PER_PIXEL"
+        f"--scene {spec!r}: expected procedural, pad, survey:CLOUD.laz, ortho:LABELS.json or "
+        "IMAGE.png,MASK.png,METRES_PER_PIXEL"
     )
 
 
@@ -47,7 +50,8 @@ def add_common_args(p: argparse.ArgumentParser) -> None:
         "--scene",
         default="procedural",
         help="procedural (tools.dataset terrain of the seed), pad (one bright safe pad), or "
-        "survey:CLOUD.laz (a real survey, geometric labels), or IMAGE.png,MASK.png,METRES_PER_PIXEL "
+        "survey:CLOUD.laz (a real survey, geometric labels), ortho:LABELS.json (a real orthophoto with "
+        "its hand-drawn labels, tools/realdata/labels), or IMAGE.png,MASK.png,METRES_PER_PIXEL "
         "(top-down image + 255=safe mask, home at centre)",
     )
     p.add_argument("--alt", type=float, default=12.0, help="hover altitude above home, m")
