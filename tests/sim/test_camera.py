@@ -122,5 +122,5 @@ def test_ortho_scene_with_a_bad_label_file_is_a_value_error(tmp_path):
 
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
-    with pytest.raises(ValueError, match="bad.json"):
+    with pytest.raises(ValueError, match=r"bad\.json"):
         ortho(bad)
