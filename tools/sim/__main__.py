@@ -1,4 +1,4 @@
-"""`python -m tools.sim {fly,bench}`: fly real SITL autopilots over a rendered scene with the real
+"""`python -m tools.sim {fly,bench,summary}`: fly real SITL autopilots over a rendered scene with the real
 `payload run` in the loop, and land where payload says (see docs/sim.md)."""
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from .commands.common import PROG
 VERBS = {
     "fly": "fly one scenario (payload run, and with --control the control run)",
     "bench": "many seeds, payload and control runs, aggregate report",
+    "summary": "one aggregate (JSON or a markdown table) over several reports",
 }
 
 
@@ -31,7 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser(argv).parse_args(argv)
     logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING, format="%(asctime)s %(name)s: %(message)s"
+        level=logging.INFO if getattr(args, "verbose", False) else logging.WARNING,
+        format="%(asctime)s %(name)s: %(message)s",
     )
     return args.func(args)
 

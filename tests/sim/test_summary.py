@@ -1,0 +1,54 @@
+"""`python -m tools.sim summary`: several reports (benches run side by side) merged into one aggregate."""
+
+from __future__ import annotations
+
+import json
+
+from tools.sim.__main__ import main
+
+
+def landing(autopilot: str, seed: int, payload: bool, safe: bool, scene: str = "procedural") -> dict:
+    return {
+        "autopilot": autopilot,
+        "seed": seed,
+        "payload": payload,
+        "scene": f"{scene}:{seed}" if scene == "procedural" else scene,
+        "touchdown_safe": safe,
+        "clearance_m": 2.0 if safe else 0.0,
+        "time_to_land_s": 30.0,
+        "target_lost_count": 0,
+    }
+
+
+def test_reports_are_merged_by_scene_autopilot_and_run(tmp_path, capsys):
+    a = tmp_path / "a.json"
+    b = tmp_path / "b.json"
+    a.write_text(json.dumps({"landings": [landing("ardupilot", s, True, s != 2) for s in range(4)]}))
+    b.write_text(
+        json.dumps(
+            {
+                "landings": [landing("ardupilot", s, False, s == 0) for s in range(4)]
+                + [landing("px4", 0, True, True, scene="ortho:df-blan-pasture")]
+            }
+        )
+    )
+    out = tmp_path / "merged.json"
+    assert main(["summary", str(a), str(b), "--report", str(out)]) == 0
+    agg = json.loads(out.read_text())["aggregate"]
+    assert agg["procedural ardupilot/payload"]["touchdown_safe"] == 3
+    assert agg["procedural ardupilot/payload"]["safe_rate"] == 0.75
+    assert agg["procedural ardupilot/control"]["touchdown_safe"] == 1
+    assert agg["ortho:df-blan-pasture px4/payload"]["flown"] == 1
+    assert len(json.loads(out.read_text())["landings"]) == 9
+    assert json.loads(capsys.readouterr().out) == agg
+    assert main(["summary", str(a), "--markdown"]) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert table[0].startswith("| scene | autopilot/run | flown |") and table[2].startswith("| procedural |")
+
+
+def test_a_file_that_is_no_report_is_one_line_and_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text("[1, 2]")
+    assert main(["summary", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bad.json" in err and "not a tools.sim report" in err
