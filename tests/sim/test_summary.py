@@ -52,3 +52,21 @@ def test_a_file_that_is_no_report_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["summary", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "bad.json" in err and "not a tools.sim report" in err
+
+
+def test_payload_landings_starved_of_cpu_are_counted_apart(tmp_path):
+    """A payload whose model takes longer a frame than a target may be old sends nothing: such a
+    landing says nothing about payload, so the aggregate counts it and rates the others alone."""
+    recs = [landing("ardupilot", s, True, s != 0) for s in range(4)]
+    for rec, ms in zip(recs, (900.0, 200.0, 449.0, 450.0), strict=True):
+        rec["payload_inference_ms"] = ms
+    recs.append(landing("ardupilot", 0, False, False))
+    a = tmp_path / "a.json"
+    a.write_text(json.dumps({"landings": recs}))
+    out = tmp_path / "m.json"
+    assert main(["summary", str(a), "--report", str(out)]) == 0
+    agg = json.loads(out.read_text())["aggregate"]
+    assert agg["procedural ardupilot/payload"]["starved"] == 2  # 900 and 450 ms: not under the 450 ms age
+    assert agg["procedural ardupilot/payload"]["safe_rate"] == 0.75
+    assert agg["procedural ardupilot/payload"]["safe_rate_fed"] == 1.0
+    assert "starved" not in agg["procedural ardupilot/control"]

@@ -23,7 +23,7 @@ from pathlib import Path
 from . import procs
 from .autopilot import REPO, Sitl, start_ardupilot, start_px4
 from .camera import CameraModel, FrameServer, Pose, rotation_ned_from_body
-from .metrics import landing_metrics
+from .metrics import MAX_TARGET_AGE_MS, landing_metrics
 from .scene import SimScene
 from .tap import MavlinkTap
 from .vehicle import FlightError, StatusText, VehicleLink
@@ -53,7 +53,7 @@ class Scenario:
     backend: str = "auto"
     camera: CameraModel = field(default_factory=CameraModel)
     fps: float = 10.0
-    max_target_age_ms: float = 450.0
+    max_target_age_ms: float = MAX_TARGET_AGE_MS
     payload_sets: tuple[str, ...] = ()
     sitl_path: Path | None = None
     px4_path: Path | None = None

@@ -103,8 +103,19 @@ def _max_gap(landings: Sequence[dict]) -> float | None:
     return max(gaps) if gaps else None
 
 
+MAX_TARGET_AGE_MS = 450.0  # payload's mavlink.max_target_age_ms in the harness (the CPU model is slow)
+
+
+def starved(rec: dict, max_age_ms: float = MAX_TARGET_AGE_MS) -> bool:
+    """A payload landing whose model took longer a frame (median) than a target may be old: payload
+    rightly sent (almost) nothing, so the landing measured the machine's load, not payload."""
+    ms = rec.get("payload_inference_ms")
+    return bool(rec.get("payload")) and ms is not None and ms >= max_age_ms
+
+
 def aggregate(landings: Sequence[dict]) -> dict:
-    """Per (autopilot, payload) group: landings flown, failures, safe touchdowns, medians."""
+    """Per (autopilot, payload) group: landings flown, failures, safe touchdowns, medians; for payload
+    groups also the landings `starved` of CPU and the safe rate of the others."""
     groups: dict[str, list[dict]] = {}
     for rec in landings:
         groups.setdefault(f"{rec['autopilot']}/{'payload' if rec['payload'] else 'control'}", []).append(rec)
@@ -130,4 +141,10 @@ def aggregate(landings: Sequence[dict]) -> dict:
             "payload_targets_sent_median": med("payload_targets_sent"),
             "payload_inference_ms_median": med("payload_inference_ms"),
         }
+        if any(r.get("payload") for r in recs):
+            fed = [r for r in ok if not starved(r)]
+            out[key]["starved"] = len(ok) - len(fed)
+            out[key]["safe_rate_fed"] = (
+                round(sum(1 for r in fed if r.get("touchdown_safe")) / len(fed), 3) if fed else None
+            )
     return out

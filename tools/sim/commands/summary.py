@@ -23,6 +23,8 @@ COLUMNS = (  # (aggregate field, markdown header)
     ("max_gap_s_descent_max", "max target gap in descent (s)"),
     ("payload_targets_sent_median", "payload targets sent (median)"),
     ("payload_inference_ms_median", "payload inference (ms, median)"),
+    ("starved", "payload starved of CPU"),
+    ("safe_rate_fed", "safe rate, payload fed"),
 )
 
 
@@ -44,7 +46,7 @@ def markdown(aggregate: dict) -> str:
     rows = [head, "|" + "---|" * (len(COLUMNS) + 2)]
     for key, agg in aggregate.items():
         scene, group = key.split(" ", 1)
-        rows.append(f"| {scene} | {group} | " + " | ".join(str(agg[f]) for f, _ in COLUMNS) + " |")
+        rows.append(f"| {scene} | {group} | " + " | ".join(str(agg.get(f, "")) for f, _ in COLUMNS) + " |")
     return "\n".join(rows)
 
 
