@@ -70,3 +70,18 @@ def test_payload_landings_starved_of_cpu_are_counted_apart(tmp_path):
     assert agg["procedural ardupilot/payload"]["safe_rate"] == 0.75
     assert agg["procedural ardupilot/payload"]["safe_rate_fed"] == 1.0
     assert "starved" not in agg["procedural ardupilot/control"]
+
+
+def test_latest_keeps_the_last_flight_of_a_seed_flown_again(tmp_path):
+    first = [landing("ardupilot", s, True, s != 1) for s in range(3)]
+    again = [landing("ardupilot", 1, True, True)]
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps({"landings": first}))
+    b.write_text(json.dumps({"landings": again}))
+    out = tmp_path / "m.json"
+    assert main(["summary", str(a), str(b), "--latest", "--report", str(out)]) == 0
+    agg = json.loads(out.read_text())["aggregate"]["procedural ardupilot/payload"]
+    assert (agg["flown"], agg["touchdown_safe"]) == (3, 3)
+    assert main(["summary", str(a), str(b), "--report", str(out)]) == 0  # without it: every flight counts
+    agg = json.loads(out.read_text())["aggregate"]["procedural ardupilot/payload"]
+    assert (agg["flown"], agg["touchdown_safe"]) == (4, 3)

@@ -33,6 +33,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("reports", nargs="+", type=Path, help="report JSON files of fly/bench")
     p.add_argument("--report", type=Path, help="write the merged report (all landings + aggregate) here")
     p.add_argument("--markdown", action="store_true", help="print the aggregate as a markdown table")
+    p.add_argument(
+        "--latest",
+        action="store_true",
+        help="keep only the last landing (in argument order) of each scene, autopilot, seed and run: "
+        "a seed flown again replaces the earlier flight",
+    )
 
 
 def scene_group(name: str) -> str:
@@ -61,6 +67,9 @@ def main(args: argparse.Namespace) -> int:
             landings += list(rep["landings"])
         except (OSError, ValueError, KeyError, TypeError) as exc:
             return fail(args.command, f"report {path}: not a tools.sim report ({exc})")
+    if args.latest:
+        last = {(r.get("scene"), r.get("autopilot"), r.get("seed"), bool(r.get("payload"))): r for r in landings}
+        landings = list(last.values())
     by_scene: dict[str, list[dict]] = {}
     for rec in landings:
         by_scene.setdefault(scene_group(str(rec.get("scene", "?"))), []).append(rec)
