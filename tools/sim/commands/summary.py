@@ -68,7 +68,8 @@ def main(args: argparse.Namespace) -> int:
         except (OSError, ValueError, KeyError, TypeError) as exc:
             return fail(args.command, f"report {path}: not a tools.sim report ({exc})")
     if args.latest:
-        last = {(r.get("scene"), r.get("autopilot"), r.get("seed"), bool(r.get("payload"))): r for r in landings}
+        key = ("scene", "autopilot", "seed")
+        last = {(*(r.get(k) for k in key), bool(r.get("payload"))): r for r in landings}
         landings = list(last.values())
     by_scene: dict[str, list[dict]] = {}
     for rec in landings:
