@@ -9,10 +9,11 @@ from typing import Any
 
 from payload import geometry
 
-GIMBAL_FLAGS_YAW_LOCK = 8
+# GIMBAL_DEVICE_FLAGS (MAVLink common.xml; tests check them against pymavlink's enum)
+GIMBAL_FLAGS_YAW_LOCK = 16
+GIMBAL_FLAGS_YAW_IN_VEHICLE_FRAME = 32
+GIMBAL_FLAGS_YAW_IN_EARTH_FRAME = 64
 MAX_RATE_ABS = 2 * math.pi  # |angle| of any attitude field beyond this is not an attitude
-GIMBAL_FLAGS_YAW_IN_VEHICLE_FRAME = 64
-GIMBAL_FLAGS_YAW_IN_EARTH_FRAME = 128
 ROTATION_PITCH_270 = 25  # MAV_SENSOR_ROTATION_PITCH_270: facing down
 SIGNAL_QUALITY_INVALID = 1  # DISTANCE_SENSOR.signal_quality: 0 unknown, 1 invalid, 100 perfect
 

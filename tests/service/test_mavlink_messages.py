@@ -179,7 +179,7 @@ def test_telemetry_keeps_latest_with_times():
     assert t.gimbal.pitch == pytest.approx(math.radians(-90))
     assert t.gimbal.yaw == pytest.approx(math.radians(10))
     c = math.cos(math.pi / 4)
-    t.update(_Msg("GIMBAL_DEVICE_ATTITUDE_STATUS", q=(c, 0.0, -c, 0.0), flags=64), 6)
+    t.update(_Msg("GIMBAL_DEVICE_ATTITUDE_STATUS", q=(c, 0.0, -c, 0.0), flags=32), 6)
     assert t.gimbal.pitch == pytest.approx(-math.pi / 2) and not t.gimbal.yaw_earth
     t.clear()
     assert t.attitude is None and t.gimbal is None
@@ -312,3 +312,34 @@ def test_each_refusal_says_which_value_is_wrong(bad, why):
     with pytest.raises(ValueError) as exc:
         bad()
     assert str(exc.value) == why
+
+
+def test_gimbal_flag_values_are_mavlinks():
+    """Against pymavlink's generated enum (an independent reference): the values were once 8/64/128,
+    which read ArduPilot's vehicle-frame gimbal (flags 44) as earth-referenced and turned every gimbal
+    target by the vehicle's heading (found by the tools.sim --gimbal flights)."""
+    from payload.mavlink import telemetry as tm
+
+    assert tm.GIMBAL_FLAGS_YAW_LOCK == mav.GIMBAL_DEVICE_FLAGS_YAW_LOCK
+    assert tm.GIMBAL_FLAGS_YAW_IN_VEHICLE_FRAME == mav.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME
+    assert tm.GIMBAL_FLAGS_YAW_IN_EARTH_FRAME == mav.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME
+
+
+@pytest.mark.parametrize(
+    "flags,earth",
+    [
+        (44, False),  # ArduPilot MNT1_TYPE 7: roll lock | pitch lock | yaw in vehicle frame
+        (92, True),  # roll | pitch | yaw lock | yaw in earth frame
+        (mav.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME, True),
+        (
+            mav.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME | mav.GIMBAL_DEVICE_FLAGS_YAW_LOCK,
+            False,
+        ),  # frame first
+        (mav.GIMBAL_DEVICE_FLAGS_YAW_LOCK, True),  # older gimbals: yaw lock = yaw relative to north
+        (mav.GIMBAL_DEVICE_FLAGS_ROLL_LOCK | mav.GIMBAL_DEVICE_FLAGS_PITCH_LOCK, False),  # no yaw lock
+    ],
+)
+def test_gimbal_yaw_reference_from_the_flags(flags, earth):
+    t = Telemetry()
+    t.update(_Msg("GIMBAL_DEVICE_ATTITUDE_STATUS", q=(1.0, 0.0, 0.0, 0.0), flags=flags), 1)
+    assert t.gimbal.yaw_earth is earth

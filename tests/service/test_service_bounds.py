@@ -66,8 +66,8 @@ def test_the_gimbal_pose_at_the_exposure_is_used_not_the_latest():
     tel = Telemetry()
     _level(tel)
     tel.rangefinder = Scalar(10.0, NOW)
-    tel.update(_msg("GIMBAL_DEVICE_ATTITUDE_STATUS", q=_quat_pitch(-90.0), flags=64), NOW)  # at the exposure
-    tel.update(_msg("GIMBAL_DEVICE_ATTITUDE_STATUS", q=_quat_pitch(-60.0), flags=64), NOW + 300 * MS)
+    tel.update(_msg("GIMBAL_DEVICE_ATTITUDE_STATUS", q=_quat_pitch(-90.0), flags=32), NOW)  # at the exposure
+    tel.update(_msg("GIMBAL_DEVICE_ATTITUDE_STATUS", q=_quat_pitch(-60.0), flags=32), NOW + 300 * MS)
     tgt, why = solve_target((160.0, 120.0), INTR, CAM, MavlinkConfig(), tel, NOW, NOW + 300 * MS)
     assert tgt is not None, why
     assert tgt.angle_y == pytest.approx(0.0, abs=1e-9)  # straight down, as at the exposure (not -30 deg)
@@ -77,7 +77,7 @@ def test_no_gimbal_sample_near_the_exposure_means_no_target():
     tel = Telemetry()
     _level(tel)
     tel.rangefinder = Scalar(10.0, NOW)
-    tel.update(_msg("GIMBAL_DEVICE_ATTITUDE_STATUS", q=_quat_pitch(-90.0), flags=64), NOW - 400 * MS)
+    tel.update(_msg("GIMBAL_DEVICE_ATTITUDE_STATUS", q=_quat_pitch(-90.0), flags=32), NOW - 400 * MS)
     tgt, why = solve_target((160.0, 120.0), INTR, CAM, MavlinkConfig(), tel, NOW, NOW)
     assert tgt is None and "gimbal" in why
 
@@ -95,7 +95,7 @@ def test_a_horizon_pointing_gimbal_gives_no_target():
     tel = Telemetry()
     _level(tel)
     tel.rangefinder = Scalar(10.0, NOW)
-    tel.update(_msg("GIMBAL_DEVICE_ATTITUDE_STATUS", q=_quat_pitch(-5.0), flags=64), NOW)
+    tel.update(_msg("GIMBAL_DEVICE_ATTITUDE_STATUS", q=_quat_pitch(-5.0), flags=32), NOW)
     tgt, why = solve_target((160.0, 230.0), INTR, CAM, MavlinkConfig(), tel, NOW, NOW)
     assert tgt is None and ("nadir" in why or "below" in why), why
 
@@ -114,7 +114,7 @@ def test_non_finite_telemetry_is_ignored():
     tel = Telemetry()
     tel.update(_msg("ATTITUDE", roll=math.nan, pitch=0.0, yaw=0.0), NOW)
     tel.update(_msg("ATTITUDE", roll=0.0, pitch=math.inf, yaw=0.0), NOW)
-    tel.update(_msg("GIMBAL_DEVICE_ATTITUDE_STATUS", q=(math.nan, 0, 0, 0), flags=64), NOW)
+    tel.update(_msg("GIMBAL_DEVICE_ATTITUDE_STATUS", q=(math.nan, 0, 0, 0), flags=32), NOW)
     tel.update(_msg("LOCAL_POSITION_NED", x=math.nan, y=0.0, z=-10.0), NOW)
     assert tel.attitude is None and tel.gimbal is None and tel.local_position is None
 
@@ -197,7 +197,7 @@ def test_telemetry_is_taken_only_from_the_component_that_owns_it():
     svc.session.link = _Link()
     tel = svc.session.telemetry
     rng = dict(orientation=25, min_distance=20, max_distance=4000, current_distance=800, signal_quality=100)
-    gim = dict(q=_quat_pitch(-90.0), flags=64)
+    gim = dict(q=_quat_pitch(-90.0), flags=32)
     svc.session.handle(_from("DISTANCE_SENSOR", 1, 200, **rng))  # another component of the vehicle
     svc.session.handle(_from("DISTANCE_SENSOR", 7, 1, **rng))  # another system
     svc.session.handle(_from("GIMBAL_DEVICE_ATTITUDE_STATUS", 1, 191, **gim))  # another companion

@@ -214,7 +214,7 @@ def test_after_an_autopilot_reboot_a_known_gimbal_must_report_again_before_targe
     intr = intrinsics_for(cam, 320, 240)
     tel = Telemetry()
     q = (math.cos(math.radians(-30.0)), 0.0, math.sin(math.radians(-30.0)), 0.0)  # pitch -60 deg
-    tel.update(SimpleNamespace(get_type=lambda: "GIMBAL_DEVICE_ATTITUDE_STATUS", q=q, flags=64), NOW)
+    tel.update(SimpleNamespace(get_type=lambda: "GIMBAL_DEVICE_ATTITUDE_STATUS", q=q, flags=32), NOW)
     assert tel.gimbal is not None
     tel.clear()  # reboot or link drop: telemetry forgotten, attitude returns before the gimbal does
     tel.update(_attitude_msg(), NOW)
