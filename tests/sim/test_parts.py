@@ -164,6 +164,8 @@ def test_landing_metrics_and_aggregate():
             "model /nonexistent.tflite not found",
         ),
         (["fly", "--scene", "bogus", "--sitl", sys.executable], "--scene 'bogus'"),
+        (["fly", "--autopilot", "px4", "--gimbal"], "--gimbal: only ArduPilot"),
+        (["fly", "--gimbal", "20", "--sitl", sys.executable], "--gimbal 20: the pitch must lie in [-135, 0]"),
     ],
 )
 def test_cli_errors_are_one_line(args, needle):

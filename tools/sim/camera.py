@@ -1,9 +1,15 @@
-"""Camera simulator: what a body-fixed nadir camera sees of a flat SimScene from a vehicle pose, and a
+"""Camera simulator: what the payload camera sees of a flat SimScene from a vehicle pose, and a
 server that streams those frames to `payload run` (`camera.source = stream:127.0.0.1:PORT`).
 
 Rendering is one homography per frame (cv2.warpPerspective of the top-down scene), so it keeps up in
-real time beside SITL and the payload. Camera: optical x = body right, optical y = body rear, optical
-z = body down (payload's default mount, pitch -90: image up is the nose), pinhole, centre W/2, H/2.
+real time beside SITL and the payload. Pinhole, centre W/2, H/2. Two mounts:
+- fixed (default): optical x = body right, optical y = body rear, optical z = body down (payload's
+  default mount, pitch -90: image up is the nose);
+- gimbal: the pose carries the gimbal's attitude as the autopilot reports it
+  (GIMBAL_DEVICE_ATTITUDE_STATUS: a quaternion whose roll/pitch are horizon-referenced and whose yaw
+  is relative to the vehicle's heading unless flagged earth-referenced); the camera looks along the
+  gimbal's x axis (optical x = gimbal right, optical y = gimbal down), so pitch -90 is nadir with
+  image up = the vehicle's heading, whatever the vehicle's roll and pitch.
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ log = logging.getLogger(__name__)
 
 # body axes of the optical axes (columns): x right -> body y, y down -> body -x, z forward -> body z
 R_BODY_OPTICAL = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+# gimbal (mount FRD) axes of the optical axes: x right -> mount y, y down -> mount z, z forward -> mount x
+R_MOUNT_OPTICAL = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 
 @dataclass(frozen=True)
@@ -44,7 +52,10 @@ class CameraModel:
 
 @dataclass(frozen=True)
 class Pose:
-    """Vehicle pose in local NED (m) and attitude (rad, MAVLink ZYX); t_ns its monotonic time."""
+    """Vehicle pose in local NED (m) and attitude (rad, MAVLink ZYX); t_ns its monotonic time.
+
+    `gimbal_q` (w, x, y, z): the gimbal's attitude as reported (None: the fixed mount); its yaw is
+    relative to the vehicle's heading unless `gimbal_yaw_earth`."""
 
     north: float
     east: float
@@ -53,6 +64,8 @@ class Pose:
     pitch: float
     yaw: float
     t_ns: int = 0
+    gimbal_q: tuple[float, float, float, float] | None = None
+    gimbal_yaw_earth: bool = False
 
 
 def rotation_ned_from_body(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -71,6 +84,32 @@ def rotation_ned_from_body(roll: float, pitch: float, yaw: float) -> np.ndarray:
     return rz @ ry @ rx
 
 
+def rotation_from_quaternion(q: tuple[float, float, float, float]) -> np.ndarray:
+    """Rotation matrix of a (w, x, y, z) quaternion (normalised first): rotated-frame vectors to parent."""
+    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def rotation_ned_from_optical(pose: Pose) -> np.ndarray:
+    """Camera optical axes in NED: the body-fixed nadir mount, or the gimbal's reported attitude.
+
+    A gimbal's quaternion is Rz(yaw_rel) Ry(pitch) Rx(roll) with horizon-referenced roll and pitch, so
+    in NED it is Rz(vehicle yaw) times it (an earth-referenced yaw: the quaternion itself). No Euler
+    angles are taken out of it: pitch -90 is a gimbal lock for them."""
+    if pose.gimbal_q is None:
+        return rotation_ned_from_body(pose.roll, pose.pitch, pose.yaw) @ R_BODY_OPTICAL
+    r_gimbal = rotation_from_quaternion(pose.gimbal_q)
+    if not pose.gimbal_yaw_earth:
+        r_gimbal = rotation_ned_from_body(0.0, 0.0, pose.yaw) @ r_gimbal
+    return r_gimbal @ R_MOUNT_OPTICAL
+
+
 def homography(scene: SimScene, pose: Pose, cam: CameraModel) -> np.ndarray:
     """3x3 map from scene pixels (col, row, 1) to camera pixels for the ground plane down = 0."""
     res = scene.res_m
@@ -78,7 +117,7 @@ def homography(scene: SimScene, pose: Pose, cam: CameraModel) -> np.ndarray:
         [[0.0, -res, scene.north_max - 0.5 * res], [res, 0.0, scene.east_min + 0.5 * res], [0.0, 0.0, 1.0]]
     )
     m = np.array([[1.0, 0.0, -pose.north], [0.0, 1.0, -pose.east], [0.0, 0.0, -pose.down]])
-    r_cn = R_BODY_OPTICAL.T @ rotation_ned_from_body(pose.roll, pose.pitch, pose.yaw).T
+    r_cn = rotation_ned_from_optical(pose).T
     return cam.k @ r_cn @ m @ s
 
 
@@ -157,7 +196,7 @@ def _with_fine_detail(img: np.ndarray, scene: SimScene, pose: Pose, cam: CameraM
 def ground_point(pose: Pose, cam: CameraModel, u: float, v: float) -> tuple[float, float] | None:
     """(north, east) where pixel (u, v) meets the ground; None if it looks above the horizon."""
     ray_c = np.linalg.solve(cam.k, np.array([u, v, 1.0]))
-    ray_n = rotation_ned_from_body(pose.roll, pose.pitch, pose.yaw) @ R_BODY_OPTICAL @ ray_c
+    ray_n = rotation_ned_from_optical(pose) @ ray_c
     if ray_n[2] <= 1e-9:
         return None
     t = -pose.down / ray_n[2]

@@ -23,6 +23,7 @@ from pathlib import Path
 from . import procs
 from .autopilot import REPO, Sitl, start_ardupilot, start_px4
 from .camera import CameraModel, FrameServer, Pose, rotation_ned_from_body
+from .gimbal import ARDUPILOT_GIMBAL_PARAMS, gimbal_pose_fn, gimbal_stats
 from .metrics import MAX_TARGET_AGE_MS, landing_metrics
 from .scene import SimScene
 from .tap import MavlinkTap
@@ -59,6 +60,7 @@ class Scenario:
     px4_path: Path | None = None
     keep: Path | None = None  # keep the work folder (logs) here
     land_timeout_s: float = 120.0
+    gimbal_pitch_deg: float | None = None  # a stabilised gimbal pointed this way (ArduPilot); None: fixed
 
 
 def target_ground_point(rec, pose: Pose | None, cam: CameraModel) -> tuple[float, float] | None:
@@ -101,6 +103,8 @@ def _payload_cmd(sc: Scenario, source: str, connection: str, status: Path) -> li
         cmd += ["--model", str(sc.model)]
     if sc.autopilot == "px4":
         cmd += ["--set", "mavlink.px4_mode=local_ned"]
+    if sc.gimbal_pitch_deg is not None:  # payload reads the gimbal's attitude (GIMBAL_DEVICE_ATTITUDE_STATUS)
+        cmd += ["--set", "camera.use_gimbal_attitude=true"]
     for s in sc.payload_sets:
         cmd += ["--set", s]
     return cmd
@@ -151,10 +155,12 @@ def fly(sc: Scenario) -> dict:
         "scene": sc.scene.name,
         "start_ne": list(sc.start_ne),
         "alt_m": sc.alt_m,
+        "mount": "fixed" if sc.gimbal_pitch_deg is None else "gimbal",
     }
     try:
         if sc.autopilot == "ardupilot":
-            sitl = start_ardupilot(work, binary=sc.sitl_path, extra_params=ARDUPILOT_PARAMS)
+            params = ARDUPILOT_PARAMS | (ARDUPILOT_GIMBAL_PARAMS if sc.gimbal_pitch_deg is not None else {})
+            sitl = start_ardupilot(work, binary=sc.sitl_path, extra_params=params)
         else:
             sitl = start_px4(work, root=sc.px4_path, extra_params=None)
         result["instance"] = sitl.instance
@@ -163,13 +169,17 @@ def fly(sc: Scenario) -> dict:
             _wait_port(sitl, 30.0)
         vehicle = VehicleLink(sitl.gcs, sc.autopilot, on_text=lambda st: log.info("FC: %s", st.text))
         vehicle.wait("autopilot heartbeat", lambda: vehicle.tm.heartbeat is not None, 60)
-        vehicle.request_streams()
+        vehicle.request_streams(gimbal=sc.gimbal_pitch_deg is not None)
+        if sc.gimbal_pitch_deg is not None:
+            result["gimbal_pitch_deg"] = sc.gimbal_pitch_deg
+            vehicle.point_gimbal(sc.gimbal_pitch_deg)
         if sc.autopilot == "px4":
             vehicle.param_set("SDLOG_MODE", _px4_int(-1), 6)
         if sc.payload:
             tap = MavlinkTap(*sitl.companion)
             tap.start()
-            server = FrameServer(sc.scene, vehicle.pose, sc.camera, fps=sc.fps, seed=sc.seed)
+            pose_fn = vehicle.pose if sc.gimbal_pitch_deg is None else gimbal_pose_fn(vehicle.pose)
+            server = FrameServer(sc.scene, pose_fn, sc.camera, fps=sc.fps, seed=sc.seed)
             server.start()
             env = dict(os.environ, PYTHONUNBUFFERED="1")
             payload_proc = procs.spawn(
@@ -229,6 +239,9 @@ def fly(sc: Scenario) -> dict:
                 height_at=lambda t: _height(vehicle.pose_at(int(t * 1e9))),
             )
         )
+        if sc.gimbal_pitch_deg is not None:
+            result["gimbal_samples"] = gimbal_stats(vehicle.tm.gimbal_samples)
+            result["gimbal_samples_descent"] = gimbal_stats(vehicle.tm.gimbal_samples, t_land, t_down)
         result["track"] = [(round(n_, 2), round(e_, 2), round(d_, 2)) for _, n_, e_, d_ in vehicle.tm.track]
         if server is not None:
             result["camera_fps"] = _rate(server.send_times)

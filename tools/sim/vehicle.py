@@ -1,5 +1,6 @@
 """The harness's own MAVLink link to the autopilot (pymavlink, as a GCS): telemetry for the camera
-simulator and the track, STATUSTEXTs, and the mission commands (mode, arm, take off, go to, land).
+simulator and the track, STATUSTEXTs, and the mission commands (mode, arm, take off, go to, land,
+point the gimbal).
 
 ArduPilot and PX4 differ only in mode numbers and how a position is commanded; both are here.
 """
@@ -25,6 +26,33 @@ CAMERA_MIN_HEIGHT_M = 0.1  # the lens above the ground when the vehicle stands o
 ARDU_MODES = {"GUIDED": 4, "LOITER": 5, "LAND": 9}
 PX4_MAIN_AUTO = 4
 PX4_SUB = {"TAKEOFF": 2, "LOITER": 3, "LAND": 6, "PRECLAND": 9}
+GIMBAL_COMPONENTS = (1, 154)  # the autopilot's mount driver, or a MAVLink gimbal (MAV_COMP_ID_GIMBAL)
+
+
+@dataclass(frozen=True)
+class GimbalSample:
+    """One GIMBAL_DEVICE_ATTITUDE_STATUS as received: monotonic s, quaternion (w, x, y, z), yaw frame."""
+
+    t: float
+    q: tuple[float, float, float, float]
+    yaw_earth: bool
+
+
+def gimbal_yaw_is_earth(flags: int) -> bool:
+    """GIMBAL_DEVICE_FLAGS (MAVLink common): the yaw frame flags, else (older gimbals) YAW_LOCK."""
+    mav = mavutil_v2().mavlink
+    if flags & mav.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME:
+        return True
+    if flags & mav.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME:
+        return False
+    return bool(flags & mav.GIMBAL_DEVICE_FLAGS_YAW_LOCK)
+
+
+def gimbal_pitch_deg(q: tuple[float, float, float, float]) -> float:
+    """The pitch of a gimbal quaternion (ZYX), degrees: -90 is straight down."""
+    w, x, y, z = q
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return math.degrees(math.asin(max(-1.0, min(1.0, 2.0 * (w * y - x * z) / (n * n)))))
 
 
 class FlightError(RuntimeError):
@@ -53,6 +81,8 @@ class Telemetry:
     track: list[tuple[float, float, float, float]] = field(default_factory=list)
     poses: list[Pose] = field(default_factory=list)  # every pose, for looking up a frame's attitude
     acks: dict[int, int] = field(default_factory=dict)
+    gimbal: GimbalSample | None = None
+    gimbal_samples: list[GimbalSample] = field(default_factory=list)
 
 
 class VehicleLink:
@@ -103,6 +133,13 @@ class VehicleLink:
             if msg is None:
                 continue
             kind = msg.get_type()
+            if kind == "GIMBAL_DEVICE_ATTITUDE_STATUS":
+                if msg.get_srcComponent() in GIMBAL_COMPONENTS and all(math.isfinite(c) for c in msg.q):
+                    g = GimbalSample(time.monotonic(), tuple(msg.q), gimbal_yaw_is_earth(int(msg.flags)))
+                    with self._lock:
+                        self.tm.gimbal = g
+                        self.tm.gimbal_samples.append(g)
+                continue
             if msg.get_srcComponent() != 1 and kind not in ("STATUSTEXT",):
                 continue
             now = time.monotonic()
@@ -136,7 +173,18 @@ class VehicleLink:
                     tl, n, e, d = tm.local or (0.0, 0.0, 0.0, self.ground_down)
                     ta, r, p, y = tm.attitude
                     down = min(d - self.ground_down, -CAMERA_MIN_HEIGHT_M)
-                    tm.pose = Pose(n, e, down, r, p, y, int(max(ta, tl) * 1e9))
+                    g = tm.gimbal
+                    tm.pose = Pose(
+                        n,
+                        e,
+                        down,
+                        r,
+                        p,
+                        y,
+                        int(max(ta, tl) * 1e9),
+                        None if g is None else g.q,
+                        False if g is None else g.yaw_earth,
+                    )
                     tm.poses.append(tm.pose)
 
     # --- queries -------------------------------------------------------------------------------
@@ -191,11 +239,32 @@ class VehicleLink:
                 time.sleep(0.05)
         return None
 
-    def request_streams(self, hz: float = 25.0) -> None:
-        """Message intervals for what the camera simulator and the report need."""
-        for msg_id in (32, 30, 33, 242):  # LOCAL_POSITION_NED, ATTITUDE, GLOBAL_POSITION_INT, HOME_POSITION
+    def request_streams(self, hz: float = 25.0, *, gimbal: bool = False) -> None:
+        """Message intervals for what the camera simulator and the report need (with `gimbal`, its
+        GIMBAL_DEVICE_ATTITUDE_STATUS too)."""
+        # LOCAL_POSITION_NED, ATTITUDE, GLOBAL_POSITION_INT, HOME_POSITION (, GIMBAL_DEVICE_ATTITUDE_STATUS)
+        for msg_id in (32, 30, 33, 242, *((285,) if gimbal else ())):
             rate = 1.0 if msg_id == 242 else hz
             self.command(511, msg_id, 1e6 / rate, wait_s=1.0, tries=2)
+
+    def point_gimbal(self, pitch_deg: float, timeout_s: float = 30.0) -> None:
+        """MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW: pitch `pitch_deg` (horizon-referenced), yaw 0 relative
+        to the vehicle (yaw follow); re-sent until the gimbal reports that pitch within 1 degree."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            self.command(1000, pitch_deg, 0.0, math.nan, math.nan, 0, 0, 0, wait_s=1.0, tries=1)
+            time.sleep(1.0)
+            with self._lock:
+                g = self.tm.gimbal
+            if (
+                g is not None
+                and time.monotonic() - g.t < 1.0
+                and abs(gimbal_pitch_deg(g.q) - pitch_deg) < 1.0
+            ):
+                return
+        raise FlightError(
+            f"timed out after {timeout_s:.0f} s waiting for the gimbal to pitch {pitch_deg:g} deg"
+        )
 
     def param_set(self, name: str, value: float, param_type: int = 9) -> None:
         self.mav.mav.param_set_send(self.sysid, 1, name.encode(), value, param_type)

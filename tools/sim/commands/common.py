@@ -57,6 +57,15 @@ def add_common_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--alt", type=float, default=12.0, help="hover altitude above home, m")
     p.add_argument("--hover", type=float, default=6.0, help="hover time at the start point before landing, s")
     p.add_argument("--model", type=Path, help="model .tflite for payload (default: the shipped model)")
+    p.add_argument(
+        "--gimbal",
+        nargs="?",
+        const=-90.0,
+        type=float,
+        metavar="PITCH_DEG",
+        help="camera on a stabilised gimbal (ArduPilot servo mount) pointed PITCH_DEG (default -90: "
+        "straight down) instead of the fixed nadir mount; the camera renders from its reported attitude",
+    )
     p.add_argument("--backend", default="auto", help="payload model.backend")
     p.add_argument(
         "--set",
@@ -100,6 +109,11 @@ def fly_all(
     from ..harness import Scenario, fly
     from ..picture import draw
 
+    if args.gimbal is not None:
+        if "px4" in autopilots:
+            return fail(args.command, "--gimbal: only ArduPilot has a simulated gimbal here (not PX4)")
+        if not -135.0 <= args.gimbal <= 0.0:
+            return fail(args.command, f"--gimbal {args.gimbal:g}: the pitch must lie in [-135, 0] degrees")
     for ap in autopilots:
         reason = missing_reason(ap, args.sitl if ap == "ardupilot" else args.px4)
         if reason:
@@ -130,6 +144,7 @@ def fly_all(
                     sitl_path=args.sitl,
                     px4_path=args.px4,
                     keep=args.keep_logs,
+                    gimbal_pitch_deg=args.gimbal,
                 )
                 rec = fly(sc)
                 landings.append(rec)
@@ -163,6 +178,7 @@ def write_report(args: argparse.Namespace, landings: list[dict]) -> dict:
     report = {
         "command": args.command,
         "scene": args.scene,
+        "mount": "fixed" if args.gimbal is None else "gimbal",
         "landings": landings,
         "aggregate": aggregate(landings),
     }
