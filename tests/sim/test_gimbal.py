@@ -63,6 +63,11 @@ def test_stabilised_gimbal_on_a_tilted_vehicle_still_sees_nadir(scene, roll, pit
     assert off > 10.0 * math.tan(math.radians(5.0))
 
 
+def test_unknown_gimbal_frame_is_refused():
+    with pytest.raises(ValueError, match="gimbal frame"):
+        ground_point(Pose(0.0, 0.0, -10.0, 0.0, 0.0, 0.0, gimbal_q=NADIR, gimbal_frame="body"), CAM, 1.0, 1.0)
+
+
 def test_gimbal_yaw_follows_the_vehicle_unless_earth_referenced(scene):
     """Yaw relative to the vehicle: a vehicle yawed east with the gimbal down sees north on the left
     (as the fixed mount does); an earth-referenced yaw 0 keeps north up whatever the vehicle's yaw."""
@@ -70,7 +75,7 @@ def test_gimbal_yaw_follows_the_vehicle_unless_earth_referenced(scene):
     _, safe = render(scene, Pose(0.0, 0.0, -10.0, 0.0, 0.0, east, gimbal_q=NADIR), CAM)
     vs, us = np.nonzero(safe)
     assert us.mean() < CAM.width / 2 and vs.mean() < CAM.height / 2  # pad (north-east): left, ahead
-    earth = Pose(0.0, 0.0, -10.0, 0.0, 0.0, east, gimbal_q=NADIR, gimbal_yaw_earth=True)
+    earth = Pose(0.0, 0.0, -10.0, 0.0, 0.0, east, gimbal_q=NADIR, gimbal_frame="earth")
     north_up = Pose(0.0, 0.0, -10.0, 0.0, 0.0, 0.0, gimbal_q=NADIR)
     assert homography(scene, earth, CAM) == pytest.approx(homography(scene, north_up, CAM), abs=1e-9)
 
@@ -135,13 +140,13 @@ def test_gimbal_pitch_and_stats():
         -90.0, abs=0.05
     )
     samples = [
-        GimbalSample(10.0 + 0.04 * i, quat(0.0, math.radians(-90.0 + (i == 3)), 0.0), False)
+        GimbalSample(10.0 + 0.04 * i, quat(0.0, math.radians(-90.0 + (i == 3)), 0.0), "horizon")
         for i in range(26)
     ]
     s = gimbal_stats(samples, 10.0, 11.0)
     assert s["count"] == 26 and s["rate_hz"] == pytest.approx(25.0) and s["max_gap_s"] == pytest.approx(0.04)
     assert s["pitch_deg_min"] == pytest.approx(-90.0, abs=0.01) and s["pitch_deg_max"] == pytest.approx(-89.0)
-    assert gimbal_stats(samples, 20.0)["count"] == 0
+    assert s["frames"] == ["horizon"] and gimbal_stats(samples, 20.0)["count"] == 0
 
 
 def test_no_gimbal_frame_before_the_gimbal_reports():

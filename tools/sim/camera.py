@@ -5,11 +5,11 @@ Rendering is one homography per frame (cv2.warpPerspective of the top-down scene
 real time beside SITL and the payload. Pinhole, centre W/2, H/2. Two mounts:
 - fixed (default): optical x = body right, optical y = body rear, optical z = body down (payload's
   default mount, pitch -90: image up is the nose);
-- gimbal: the pose carries the gimbal's attitude as the autopilot reports it
-  (GIMBAL_DEVICE_ATTITUDE_STATUS: a quaternion whose roll/pitch are horizon-referenced and whose yaw
-  is relative to the vehicle's heading unless flagged earth-referenced); the camera looks along the
-  gimbal's x axis (optical x = gimbal right, optical y = gimbal down), so pitch -90 is nadir with
-  image up = the vehicle's heading, whatever the vehicle's roll and pitch.
+- gimbal: the pose carries the gimbal's attitude as the autopilot reports it (the quaternion of
+  GIMBAL_DEVICE_ATTITUDE_STATUS, as MAVLink defines it: roll and pitch horizon-referenced, yaw
+  relative to the vehicle's heading ("horizon") or, when flagged, to north ("earth")); the camera
+  looks along the gimbal's x axis (optical x = gimbal right, optical y = gimbal down), so pitch -90
+  is nadir with image up = the vehicle's heading, whatever the vehicle's roll and pitch.
 """
 
 from __future__ import annotations
@@ -54,8 +54,8 @@ class CameraModel:
 class Pose:
     """Vehicle pose in local NED (m) and attitude (rad, MAVLink ZYX); t_ns its monotonic time.
 
-    `gimbal_q` (w, x, y, z): the gimbal's attitude as reported (None: the fixed mount); its yaw is
-    relative to the vehicle's heading unless `gimbal_yaw_earth`."""
+    `gimbal_q` (w, x, y, z): the gimbal's attitude as reported (None: the fixed mount), in
+    `gimbal_frame` ("horizon" or "earth", see the module docstring)."""
 
     north: float
     east: float
@@ -65,7 +65,7 @@ class Pose:
     yaw: float
     t_ns: int = 0
     gimbal_q: tuple[float, float, float, float] | None = None
-    gimbal_yaw_earth: bool = False
+    gimbal_frame: str = "horizon"
 
 
 def rotation_ned_from_body(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -99,15 +99,18 @@ def rotation_from_quaternion(q: tuple[float, float, float, float]) -> np.ndarray
 def rotation_ned_from_optical(pose: Pose) -> np.ndarray:
     """Camera optical axes in NED: the body-fixed nadir mount, or the gimbal's reported attitude.
 
-    A gimbal's quaternion is Rz(yaw_rel) Ry(pitch) Rx(roll) with horizon-referenced roll and pitch, so
-    in NED it is Rz(vehicle yaw) times it (an earth-referenced yaw: the quaternion itself). No Euler
-    angles are taken out of it: pitch -90 is a gimbal lock for them."""
+    A "horizon" quaternion is Rz(yaw_rel) Ry(pitch) Rx(roll) with horizon-referenced roll and pitch,
+    so in NED it is Rz(vehicle yaw) times it; an "earth" one is in NED already. No Euler angles are
+    taken out of it (pitch -90 is a gimbal lock for them)."""
     if pose.gimbal_q is None:
         return rotation_ned_from_body(pose.roll, pose.pitch, pose.yaw) @ R_BODY_OPTICAL
-    r_gimbal = rotation_from_quaternion(pose.gimbal_q)
-    if not pose.gimbal_yaw_earth:
-        r_gimbal = rotation_ned_from_body(0.0, 0.0, pose.yaw) @ r_gimbal
-    return r_gimbal @ R_MOUNT_OPTICAL
+    if pose.gimbal_frame == "horizon":
+        r_ned_frame = rotation_ned_from_body(0.0, 0.0, pose.yaw)
+    elif pose.gimbal_frame == "earth":
+        r_ned_frame = np.eye(3)
+    else:
+        raise ValueError(f"gimbal frame {pose.gimbal_frame!r}: expected horizon or earth")
+    return r_ned_frame @ rotation_from_quaternion(pose.gimbal_q) @ R_MOUNT_OPTICAL
 
 
 def homography(scene: SimScene, pose: Pose, cam: CameraModel) -> np.ndarray:

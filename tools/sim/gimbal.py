@@ -1,15 +1,26 @@
-"""The gimbal variant (`--gimbal`): ArduCopter SITL with a stabilised servo mount, pointed down over
-MAVLink, its reported attitude driving the camera simulator, and what the report says about it.
+"""The gimbal variant (`--gimbal`): ArduCopter SITL with a self-stabilising gimbal on its mount driver,
+pointed over MAVLink, its reported attitude driving the camera simulator, and what the report says
+about it.
 
-Why a servo mount and not SITL's `--gimbal`: that option simulates the old Solo MAVLink gimbal, which
-connects to TCP 5762 (SERIAL1, payload's companion port) whatever the instance number (`-I N`), so
-it would take payload's port on instance 0 and another harness's on any other. ArduPilot's own
-autotests configure a servo mount as below (MNT1_TYPE 1, SERVOn_FUNCTION 6/7/8 = mount yaw/pitch/roll);
-its driver stabilises roll and pitch against the vehicle's attitude and reports its attitude as
-GIMBAL_DEVICE_ATTITUDE_STATUS from the autopilot's component (flags ROLL_LOCK | PITCH_LOCK |
-YAW_IN_VEHICLE_FRAME). A servo mount has no feedback: what it reports is the attitude it commands,
-which the simulated camera then has exactly (ideal servos). MOUNT_STATUS is not sent by this
-ArduPilot ('No ap_message for mavlink id (158)').
+The mount is ArduPilot's AP_Mount_Servo driver as BrushlessPWM (MNT1_TYPE 7) on servo outputs 9-11
+(SERVOn_FUNCTION 8/7/6 = mount roll/pitch/yaw, as ArduPilot's own autotests set a servo mount up):
+a gimbal that stabilises itself, to which the driver outputs the horizon-referenced target. The
+driver reports GIMBAL_DEVICE_ATTITUDE_STATUS from the autopilot's component with the flags
+ROLL_LOCK | PITCH_LOCK | YAW_IN_VEHICLE_FRAME (measured: 44) and the quaternion of that target, as
+MAVLink defines the message (measured over 474 samples with the vehicle tilted 5-28 degrees: read
+horizon-referenced, the camera axis is 0.00 degrees from nadir). The gimbal has no feedback: what is
+reported is what is commanded, and the simulated camera has exactly that attitude (an ideal gimbal).
+
+Not used, and why:
+- MNT1_TYPE 1 (plain servos that ArduPilot stabilises itself): its driver reports the servo angles,
+  i.e. relative to the vehicle body, under the same horizon-referenced flags (the same measurement:
+  read relative to the body the axis is 0.2 degrees (median) from nadir, read as MAVLink says 9.7).
+  A payload reading it as MAVLink defines it is off by the vehicle's tilt; and what the camera sees
+  depends on the servo gimbal's axis order, which the report (a ZYX quaternion) does not give.
+- SITL's `--gimbal`: it simulates the old Solo MAVLink gimbal, which connects to TCP 5762 (SERIAL1,
+  payload's companion port) whatever the instance number (`-I N`), so it would take payload's port
+  on instance 0 and another harness's on any other.
+- MOUNT_STATUS: this ArduPilot does not send it ('No ap_message for mavlink id (158)').
 """
 
 from __future__ import annotations
@@ -21,11 +32,11 @@ import numpy as np
 from .camera import Pose
 from .vehicle import GimbalSample, gimbal_pitch_deg
 
-# SITL parameters of the servo mount (set as defaults at boot: MNT1_TYPE needs a reboot to change)
+# SITL defaults of the mount (set at boot: MNT1_TYPE needs a reboot to change)
 ARDUPILOT_GIMBAL_PARAMS = {
-    "MNT1_TYPE": 1,  # servo
+    "MNT1_TYPE": 7,  # BrushlessPWM: a self-stabilising gimbal driven with horizon-referenced angles
     "MNT1_DEFLT_MODE": 2,  # MAVLink targeting: the harness commands the angles
-    "MNT1_PITCH_MIN": -135,  # travel beyond nadir, so a vehicle pitched nose-up still gets -90 (no clamp)
+    "MNT1_PITCH_MIN": -135,
     "MNT1_PITCH_MAX": 45,
     "SERVO9_FUNCTION": 8,  # mount roll
     "SERVO10_FUNCTION": 7,  # mount pitch (tilt)
@@ -59,5 +70,5 @@ def gimbal_stats(samples: Sequence[GimbalSample], t_from: float = 0.0, t_to: flo
         "pitch_deg_min": round(float(pitch.min()), 2),
         "pitch_deg_median": round(float(np.median(pitch)), 2),
         "pitch_deg_max": round(float(pitch.max()), 2),
-        "yaw_earth": any(s.yaw_earth for s in sel),
+        "frames": sorted({s.frame for s in sel}),
     }

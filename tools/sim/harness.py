@@ -159,8 +159,8 @@ def fly(sc: Scenario) -> dict:
     }
     try:
         if sc.autopilot == "ardupilot":
-            params = ARDUPILOT_PARAMS | (ARDUPILOT_GIMBAL_PARAMS if sc.gimbal_pitch_deg is not None else {})
-            sitl = start_ardupilot(work, binary=sc.sitl_path, extra_params=params)
+            gimbal = {} if sc.gimbal_pitch_deg is None else ARDUPILOT_GIMBAL_PARAMS
+            sitl = start_ardupilot(work, binary=sc.sitl_path, extra_params=ARDUPILOT_PARAMS | gimbal)
         else:
             sitl = start_px4(work, root=sc.px4_path, extra_params=None)
         result["instance"] = sitl.instance

@@ -31,11 +31,12 @@ GIMBAL_COMPONENTS = (1, 154)  # the autopilot's mount driver, or a MAVLink gimba
 
 @dataclass(frozen=True)
 class GimbalSample:
-    """One GIMBAL_DEVICE_ATTITUDE_STATUS as received: monotonic s, quaternion (w, x, y, z), yaw frame."""
+    """One GIMBAL_DEVICE_ATTITUDE_STATUS as received: monotonic s, quaternion (w, x, y, z), and its
+    frame by the flags ("horizon": yaw relative to the heading, or "earth")."""
 
     t: float
     q: tuple[float, float, float, float]
-    yaw_earth: bool
+    frame: str
 
 
 def gimbal_yaw_is_earth(flags: int) -> bool:
@@ -135,7 +136,8 @@ class VehicleLink:
             kind = msg.get_type()
             if kind == "GIMBAL_DEVICE_ATTITUDE_STATUS":
                 if msg.get_srcComponent() in GIMBAL_COMPONENTS and all(math.isfinite(c) for c in msg.q):
-                    g = GimbalSample(time.monotonic(), tuple(msg.q), gimbal_yaw_is_earth(int(msg.flags)))
+                    frame = "earth" if gimbal_yaw_is_earth(int(msg.flags)) else "horizon"
+                    g = GimbalSample(time.monotonic(), tuple(msg.q), frame)
                     with self._lock:
                         self.tm.gimbal = g
                         self.tm.gimbal_samples.append(g)
@@ -183,7 +185,7 @@ class VehicleLink:
                         y,
                         int(max(ta, tl) * 1e9),
                         None if g is None else g.q,
-                        False if g is None else g.yaw_earth,
+                        "horizon" if g is None else g.frame,
                     )
                     tm.poses.append(tm.pose)
 

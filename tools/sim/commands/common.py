@@ -63,8 +63,9 @@ def add_common_args(p: argparse.ArgumentParser) -> None:
         const=-90.0,
         type=float,
         metavar="PITCH_DEG",
-        help="camera on a stabilised gimbal (ArduPilot servo mount) pointed PITCH_DEG (default -90: "
-        "straight down) instead of the fixed nadir mount; the camera renders from its reported attitude",
+        help="camera on a self-stabilising gimbal (ArduPilot mount, BrushlessPWM) pointed PITCH_DEG "
+        "(default -90: straight down) instead of the fixed nadir mount; the camera renders from the "
+        "attitude the autopilot reports for it (GIMBAL_DEVICE_ATTITUDE_STATUS); ArduPilot only",
     )
     p.add_argument("--backend", default="auto", help="payload model.backend")
     p.add_argument(
