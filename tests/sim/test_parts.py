@@ -165,7 +165,7 @@ def test_landing_metrics_and_aggregate():
         ),
         (["fly", "--scene", "bogus", "--sitl", sys.executable], "--scene 'bogus'"),
         (["fly", "--autopilot", "px4", "--gimbal"], "--gimbal: only ArduPilot"),
-        (["fly", "--gimbal", "20", "--sitl", sys.executable], "--gimbal 20: the pitch must lie in [-135, 0]"),
+        (["fly", "--gimbal", "20", "--sitl", sys.executable], "--gimbal 20: the pitch must lie in [-90, 0]"),
     ],
 )
 def test_cli_errors_are_one_line(args, needle):

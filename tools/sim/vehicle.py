@@ -18,7 +18,7 @@ from typing import Any
 
 from payload.mavlink.link import mavutil_v2
 
-from .camera import Pose
+from .camera import Pose, rotation_from_quaternion
 
 log = logging.getLogger(__name__)
 
@@ -50,10 +50,8 @@ def gimbal_yaw_is_earth(flags: int) -> bool:
 
 
 def gimbal_pitch_deg(q: tuple[float, float, float, float]) -> float:
-    """The pitch of a gimbal quaternion (ZYX), degrees: -90 is straight down."""
-    w, x, y, z = q
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    return math.degrees(math.asin(max(-1.0, min(1.0, 2.0 * (w * y - x * z) / (n * n)))))
+    """The pitch of a gimbal quaternion (ZYX, in [-90, 90]), degrees: -90 is straight down."""
+    return math.degrees(math.asin(max(-1.0, min(1.0, -float(rotation_from_quaternion(q)[2, 0])))))
 
 
 class FlightError(RuntimeError):

@@ -113,8 +113,8 @@ def fly_all(
     if args.gimbal is not None:
         if "px4" in autopilots:
             return fail(args.command, "--gimbal: only ArduPilot has a simulated gimbal here (not PX4)")
-        if not -135.0 <= args.gimbal <= 0.0:
-            return fail(args.command, f"--gimbal {args.gimbal:g}: the pitch must lie in [-135, 0] degrees")
+        if not -90.0 <= args.gimbal <= 0.0:
+            return fail(args.command, f"--gimbal {args.gimbal:g}: the pitch must lie in [-90, 0] degrees")
     for ap in autopilots:
         reason = missing_reason(ap, args.sitl if ap == "ardupilot" else args.px4)
         if reason:
