@@ -17,9 +17,10 @@ Not used, and why:
   read relative to the body the axis is 0.2 degrees (median) from nadir, read as MAVLink says 9.7).
   A payload reading it as MAVLink defines it is off by the vehicle's tilt; and what the camera sees
   depends on the servo gimbal's axis order, which the report (a ZYX quaternion) does not give.
-- SITL's `--gimbal`: it simulates the old Solo MAVLink gimbal, which connects to TCP 5762 (SERIAL1,
-  payload's companion port) whatever the instance number (`-I N`), so it would take payload's port
-  on instance 0 and another harness's on any other.
+- SITL's `--gimbal`: it simulates the old Solo MAVLink gimbal, which (by ArduPilot's source,
+  SIM_SoloGimbal.h `target_port = 5762`; not tried) connects to TCP 5762 (SERIAL1, payload's
+  companion port) whatever the instance number (`-I N`), so it would take payload's port on
+  instance 0 and another harness's on any other.
 - MOUNT_STATUS: this ArduPilot does not send it ('No ap_message for mavlink id (158)').
 """
 
