@@ -41,9 +41,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def scene_group(name: str) -> str:
-    """The scene a landing belongs to for the aggregate: its name without a trailing seed."""
-    return re.sub(r":\d+$", "", name)
+def scene_group(rec: dict) -> str:
+    """The scene a landing belongs to for the aggregate: its name without a trailing seed, and the
+    mount when it is not the fixed one (gimbal and fixed-mount flights are not pooled)."""
+    name = re.sub(r":\d+$", "", str(rec.get("scene", "?")))
+    mount = rec.get("mount", "fixed")
+    return name if mount == "fixed" else f"{name}+{mount}"
 
 
 def markdown(aggregate: dict) -> str:
@@ -73,7 +76,7 @@ def main(args: argparse.Namespace) -> int:
         landings = list(last.values())
     by_scene: dict[str, list[dict]] = {}
     for rec in landings:
-        by_scene.setdefault(scene_group(str(rec.get("scene", "?"))), []).append(rec)
+        by_scene.setdefault(scene_group(rec), []).append(rec)
     agg = {
         f"{scene} {group}": value
         for scene, recs in sorted(by_scene.items())
