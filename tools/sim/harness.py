@@ -38,6 +38,7 @@ ARDUPILOT_PARAMS = {
 }
 
 
+SITL_HOME = "-35.363262,149.165237,584"  # ArduPilot SITL's default home (lat, lon, alt m) for --home-heading
 TOUCHDOWN_HEIGHT_M = 0.15  # local height (above the ground level taken at arming) that counts as down
 
 
@@ -61,6 +62,7 @@ class Scenario:
     keep: Path | None = None  # keep the work folder (logs) here
     land_timeout_s: float = 120.0
     gimbal_pitch_deg: float | None = None  # a stabilised gimbal pointed this way (ArduPilot); None: fixed
+    home_heading_deg: float | None = None  # ArduPilot's heading at home (None: SITL's default, 353)
 
 
 def target_ground_point(rec, pose: Pose | None, cam: CameraModel) -> tuple[float, float] | None:
@@ -156,11 +158,15 @@ def fly(sc: Scenario) -> dict:
         "start_ne": list(sc.start_ne),
         "alt_m": sc.alt_m,
         "mount": "fixed" if sc.gimbal_pitch_deg is None else "gimbal",
+        "home_heading_deg": sc.home_heading_deg,
     }
     try:
         if sc.autopilot == "ardupilot":
             gimbal = {} if sc.gimbal_pitch_deg is None else ARDUPILOT_GIMBAL_PARAMS
-            sitl = start_ardupilot(work, binary=sc.sitl_path, extra_params=ARDUPILOT_PARAMS | gimbal)
+            home = None if sc.home_heading_deg is None else f"{SITL_HOME},{sc.home_heading_deg:g}"
+            sitl = start_ardupilot(
+                work, binary=sc.sitl_path, extra_params=ARDUPILOT_PARAMS | gimbal, home=home
+            )
         else:
             sitl = start_px4(work, root=sc.px4_path, extra_params=None)
         result["instance"] = sitl.instance
@@ -246,15 +252,15 @@ def fly(sc: Scenario) -> dict:
         if server is not None:
             result["camera_fps"] = _rate(server.send_times)
             result["render_ms_median"] = _median(server.render_ms)
-        status = _read_json(work / "status.json")
-        result["payload_status"] = status
-        for key in ("targets_sent", "stale_dropped", "inference_ms", "processed_fps", "latency_ms_p50"):
-            if key in status:
-                result[f"payload_{key}"] = status[key]
+        result.update(_payload_fields(work))
     except FlightError as exc:
         result["error"] = str(exc)
         if sitl is not None:
             result["sitl_log_tail"] = sitl.log_tail(10)
+        result.update(_payload_fields(work))  # what payload did meanwhile (starved? no site?)
+        pose = vehicle.pose() if vehicle is not None else None
+        if pose is not None:  # where the vehicle was when the harness gave up
+            result["pose_at_error_ned"] = [round(pose.north, 2), round(pose.east, 2), round(pose.down, 2)]
     finally:
         result["phases_s"] = {k: round(v, 1) for k, v in phases.items()}
         if vehicle is not None:
@@ -273,6 +279,16 @@ def fly(sc: Scenario) -> dict:
         shutil.rmtree(work, ignore_errors=True)
         result["wall_s"] = round(time.monotonic() - t0, 1)
     return result
+
+
+def _payload_fields(work: Path) -> dict:
+    """payload's last status file (`payload_status`) and its headline figures as `payload_*` fields."""
+    status = _read_json(work / "status.json")
+    out: dict = {"payload_status": status}
+    for key in ("targets_sent", "stale_dropped", "inference_ms", "processed_fps", "latency_ms_p50"):
+        if key in status:
+            out[f"payload_{key}"] = status[key]
+    return out
 
 
 def _wait_home_settled(v: VehicleLink, timeout_s: float, window_s: float = 4.0) -> None:

@@ -67,6 +67,21 @@ def add_common_args(p: argparse.ArgumentParser) -> None:
         "(default -90: straight down) instead of the fixed nadir mount; the camera renders from the "
         "attitude the autopilot reports for it (GIMBAL_DEVICE_ATTITUDE_STATUS); ArduPilot only",
     )
+    p.add_argument(
+        "--home-heading",
+        type=float,
+        metavar="DEG",
+        help="the vehicle's heading at home, degrees (ArduPilot: SITL's --home at its default place; "
+        "default: SITL's own, 353); a heading far from north shows frame mistakes in the targets",
+    )
+    p.add_argument(
+        "--land-timeout",
+        type=float,
+        default=120.0,
+        metavar="S",
+        help="a landing not done this long after the switch to land is a failed flight (PX4 precision "
+        "landing searches and retries while payload has no site)",
+    )
     p.add_argument("--backend", default="auto", help="payload model.backend")
     p.add_argument(
         "--set",
@@ -115,6 +130,8 @@ def fly_all(
             return fail(args.command, "--gimbal: only ArduPilot has a simulated gimbal here (not PX4)")
         if not -90.0 <= args.gimbal <= 0.0:
             return fail(args.command, f"--gimbal {args.gimbal:g}: the pitch must lie in [-90, 0] degrees")
+    if args.home_heading is not None and "px4" in autopilots:
+        return fail(args.command, "--home-heading: ArduPilot only (PX4 SIH takes its home from parameters)")
     for ap in autopilots:
         reason = missing_reason(ap, args.sitl if ap == "ardupilot" else args.px4)
         if reason:
@@ -146,6 +163,8 @@ def fly_all(
                     px4_path=args.px4,
                     keep=args.keep_logs,
                     gimbal_pitch_deg=args.gimbal,
+                    home_heading_deg=args.home_heading,
+                    land_timeout_s=args.land_timeout,
                 )
                 rec = fly(sc)
                 landings.append(rec)
