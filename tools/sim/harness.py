@@ -3,7 +3,9 @@ the landing looked up in the scene's label map. Everything it starts is stopped 
 
 Mission: wait for the estimator, arm, take off to `alt_m`, fly to `start_ne`, hover `hover_s`,
 then precision landing (ArduPilot LAND with PLND_ENABLED=1; PX4 AUTO.PRECLAND with payload's
-`px4_mode = local_ned`), or, for the control run (no payload), a plain vertical LAND.
+`px4_mode = local_ned`), or, for the control run (no payload), a plain vertical LAND. Driven over
+the harness's pymavlink link (`mission="pymavlink"`) or through MAVSDK on a link of its own
+(`mission="mavsdk"`, tools/sim/mission_mavsdk.py); pose, records and touchdown stay on pymavlink.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from .autopilot import REPO, Sitl, start_ardupilot, start_px4
 from .camera import CameraModel, FrameServer, Pose, rotation_ned_from_body
 from .gimbal import ARDUPILOT_GIMBAL_PARAMS, gimbal_pose_fn, gimbal_stats
 from .metrics import MAX_TARGET_AGE_MS, landing_metrics
+from .mission_mavsdk import MavsdkMission, connection_url
 from .scene import SimScene
 from .tap import MavlinkTap
 from .vehicle import FlightError, StatusText, VehicleLink
@@ -63,6 +66,7 @@ class Scenario:
     land_timeout_s: float = 120.0
     gimbal_pitch_deg: float | None = None  # a stabilised gimbal pointed this way (ArduPilot); None: fixed
     home_heading_deg: float | None = None  # ArduPilot's heading at home (None: SITL's default, 353)
+    mission: str = "pymavlink"  # or "mavsdk": who flies the mission steps
 
 
 def target_ground_point(rec, pose: Pose | None, cam: CameraModel) -> tuple[float, float] | None:
@@ -148,6 +152,7 @@ def fly(sc: Scenario) -> dict:
     tap: MavlinkTap | None = None
     server: FrameServer | None = None
     payload_proc: subprocess.Popen | None = None
+    mission: MavsdkMission | None = None
     t0 = time.monotonic()
     phases: dict[str, float] = {}
     result: dict = {
@@ -159,6 +164,7 @@ def fly(sc: Scenario) -> dict:
         "alt_m": sc.alt_m,
         "mount": "fixed" if sc.gimbal_pitch_deg is None else "gimbal",
         "home_heading_deg": sc.home_heading_deg,
+        "mission": sc.mission,
     }
     try:
         if sc.autopilot == "ardupilot":
@@ -195,23 +201,36 @@ def fly(sc: Scenario) -> dict:
                 env=env,
             )
             result["pids"].append(payload_proc.pid)
-        _wait_ready_and_take_off(vehicle, sc, t0)
+        if sc.mission == "mavsdk":
+            mission = MavsdkMission(connection_url(sc.autopilot, sitl.instance), sc.autopilot)
+            result["mavsdk_discovery_s"] = mission.discovery_s
+            mission.wait_ready()
+            vehicle.set_ground_here()
+            mission.arm()
+            mission.take_off(sc.alt_m)
+        else:
+            _wait_ready_and_take_off(vehicle, sc, t0)
         phases["airborne"] = time.monotonic() - t0
         n, e = sc.start_ne
         end = time.monotonic() + 60
-        while True:
-            vehicle.goto_local(n, e, sc.alt_m)
-            p = vehicle.pose()
-            if p and math.hypot(p.north - n, p.east - e) < 0.5 and abs(-p.down - sc.alt_m) < 0.8:
-                break
-            if time.monotonic() > end:
-                raise FlightError("timed out flying to the start point")
-            time.sleep(0.5)
+        if mission is not None:
+            mission.fly_to(n, e, sc.alt_m)
+        else:
+            while True:
+                vehicle.goto_local(n, e, sc.alt_m)
+                p = vehicle.pose()
+                if p and math.hypot(p.north - n, p.east - e) < 0.5 and abs(-p.down - sc.alt_m) < 0.8:
+                    break
+                if time.monotonic() > end:
+                    raise FlightError("timed out flying to the start point")
+                time.sleep(0.5)
         phases["at_start"] = time.monotonic() - t0
         time.sleep(sc.hover_s)
         t_land = time.monotonic()
         phases["land"] = t_land - t0
-        if sc.autopilot == "px4" and sc.payload:
+        if mission is not None:
+            mission.land(precision=sc.payload)
+        elif sc.autopilot == "px4" and sc.payload:
             vehicle.set_mode("PRECLAND")
         else:
             vehicle.set_mode("LAND")
@@ -267,7 +286,7 @@ def fly(sc: Scenario) -> dict:
             result["autopilot_texts"] = [(round(t.t - t0, 2), t.text) for t in vehicle.tm.texts]
         if payload_proc is not None:
             result["payload_exit"] = procs.stop(payload_proc, 5.0)
-        for thing in (server, tap, vehicle):
+        for thing in (mission, server, tap, vehicle):
             if thing is not None:
                 thing.stop() if hasattr(thing, "stop") else thing.close()
         if sitl is not None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -100,6 +101,13 @@ def add_common_args(p: argparse.ArgumentParser) -> None:
         type=Path,
         help="PX4 folder with bin/px4 and etc/ (default $PAYLOAD_SIM_PX4 or ../shared/px4)",
     )
+    p.add_argument(
+        "--mission",
+        choices=("pymavlink", "mavsdk"),
+        default="pymavlink",
+        help="who flies the mission steps: the harness's pymavlink link (default) or MAVSDK on a "
+        "link of its own (needs the mavsdk extra)",
+    )
     p.add_argument("--report", type=Path, help="write the report JSON here")
     p.add_argument("--pictures", type=Path, help="folder for the top-down PNGs (default: beside the report)")
     p.add_argument("--keep-logs", type=Path, help="copy SITL and payload logs into this folder")
@@ -136,6 +144,8 @@ def fly_all(
         reason = missing_reason(ap, args.sitl if ap == "ardupilot" else args.px4)
         if reason:
             return fail(args.command, reason)
+    if args.mission == "mavsdk" and importlib.util.find_spec("mavsdk") is None:
+        return fail(args.command, "--mission mavsdk needs the mavsdk package (pip install 'payload[mavsdk]')")
     if args.model is not None and not args.model.is_file():
         return fail(args.command, f"model {args.model} not found")
     pictures = args.pictures or (args.report.parent if args.report else None)
@@ -165,6 +175,7 @@ def fly_all(
                     gimbal_pitch_deg=args.gimbal,
                     home_heading_deg=args.home_heading,
                     land_timeout_s=args.land_timeout,
+                    mission=args.mission,
                 )
                 rec = fly(sc)
                 landings.append(rec)
