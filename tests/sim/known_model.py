@@ -48,9 +48,12 @@ def write_bright_is_safe_model(folder: Path, side: int = SIDE) -> Path:
     return path
 
 
-def fly_known_model(folder: Path, autopilot: str, scene: SimScene, start_ne: tuple[float, float]) -> dict:
+def fly_known_model(
+    folder: Path, autopilot: str, scene: SimScene, start_ne: tuple[float, float], mission: str = "pymavlink"
+) -> dict:
     """The flight record of the known-model scenario: payload with this model (written into `folder`)
-    on `autopilot`, from `start_ne` at 10 m, 3 s hover, then land (90 s at the most)."""
+    on `autopilot`, from `start_ne` at 10 m, 3 s hover, then land (90 s at the most); the mission
+    flown by `mission` (pymavlink or mavsdk)."""
     from tools.sim.harness import Scenario, fly
 
     return fly(
@@ -63,6 +66,7 @@ def fly_known_model(folder: Path, autopilot: str, scene: SimScene, start_ne: tup
             model=write_bright_is_safe_model(folder),
             backend="litert",
             land_timeout_s=90.0,
+            mission=mission,
         )
     )
 

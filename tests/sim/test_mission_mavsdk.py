@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import socket
+import sys
 import threading
 import time
 
@@ -137,3 +138,18 @@ def test_no_autopilot_is_a_flight_error_not_a_hang():
         quiet.bind(("127.0.0.1", 0))
         with pytest.raises(FlightError, match="found no autopilot"):
             MavsdkMission(f"udpout://127.0.0.1:{quiet.getsockname()[1]}", "px4", discover_s=1)
+
+
+def test_mission_mavsdk_without_the_package_is_one_line(monkeypatch, capsys):
+    import importlib.util
+
+    from tools.sim.__main__ import main
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "mavsdk" else real(name, *a)
+    )
+    assert main(["fly", "--mission", "mavsdk", "--sitl", sys.executable]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    fly_error = "python -m tools.sim fly: error: "
+    assert lines == [fly_error + "--mission mavsdk needs the mavsdk package (pip install 'payload[mavsdk]')"]

@@ -20,6 +20,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from .vehicle import FlightError
 
@@ -90,9 +91,6 @@ class MavsdkMission:
     def __init__(self, url: str, autopilot: str, *, discover_s: float = 30.0):
         try:
             import mavsdk
-            from mavsdk.plugins.action import Action
-            from mavsdk.plugins.mavlink_direct import MavlinkDirect
-            from mavsdk.plugins.telemetry import Telemetry
         except ImportError as exc:  # the `mavsdk` extra
             raise FlightError(f"--mission mavsdk needs the mavsdk package: {exc}") from exc
         _route_mavsdk_log()
@@ -107,14 +105,25 @@ class MavsdkMission:
         cfg = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
         self._mavsdk = mavsdk.Mavsdk(cfg)
         cfg.destroy()
-        res = self._mavsdk.add_any_connection(url)
-        if res != mavsdk.ConnectionResult.SUCCESS:
+        try:
+            self._connect(url, discover_s)
+        except BaseException:
             self.close()
+            raise
+
+    def _connect(self, url: str, discover_s: float) -> None:
+        """Open `url`, wait for the autopilot, create the plugins and subscribe to what the steps use."""
+        from mavsdk import ConnectionResult
+        from mavsdk.plugins.action import Action
+        from mavsdk.plugins.mavlink_direct import MavlinkDirect
+        from mavsdk.plugins.telemetry import Telemetry
+
+        res = self._mavsdk.add_any_connection(url)
+        if res != ConnectionResult.SUCCESS:
             raise FlightError(f"MAVSDK could not open {url}: {res.name}")
         t0 = time.monotonic()
         self.system = self._mavsdk.first_autopilot(discover_s)
         if self.system is None:
-            self.close()
             raise FlightError(f"MAVSDK found no autopilot on {url} in {discover_s:.0f} s")
         self.discovery_s = round(time.monotonic() - t0, 2)
         self.sysid = self.system.get_system_id()
@@ -137,22 +146,22 @@ class MavsdkMission:
             self._mavsdk = None
 
     # --- telemetry (MAVSDK's callback thread) -----------------------------------------------------
-    def _on_text(self, st, _ud) -> None:
+    def _on_text(self, st: Any, _ud: Any) -> None:
         with self._lock:
             self.texts.append((time.monotonic(), st.text))
 
-    def _on_local(self, pv, _ud) -> None:
+    def _on_local(self, pv: Any, _ud: Any) -> None:
         p = pv.position
         with self._lock:
             self._local = _Fix(time.monotonic(), (p.north_m, p.east_m, p.down_m))
 
-    def _on_global(self, pos, _ud) -> None:
+    def _on_global(self, pos: Any, _ud: Any) -> None:
         with self._lock:
             self._global = _Fix(
                 time.monotonic(), (pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
             )
 
-    def _on_home(self, home, _ud) -> None:
+    def _on_home(self, home: Any, _ud: Any) -> None:
         now = time.monotonic()
         with self._lock:
             if not math.isnan(home.latitude_deg):
@@ -167,6 +176,14 @@ class MavsdkMission:
             return None
         n, e, d = fix.value
         return n, e, self.ground_down - d
+
+    def global_fix(self, max_age_s: float = 1.0) -> tuple[float, float, float] | None:
+        """(lat deg, lon deg, AMSL m) from MAVSDK, if fresh."""
+        with self._lock:
+            fix = self._global
+        if fix is None or time.monotonic() - fix.t > max_age_s or any(map(math.isnan, fix.value)):
+            return None
+        return fix.value  # type: ignore[return-value]
 
     def text_seen(self, needle: str) -> bool:
         with self._lock:
@@ -225,10 +242,10 @@ class MavsdkMission:
         0.5 m horizontally and 0.8 m vertically."""
         end = time.monotonic() + timeout_s
         while True:
-            here, fix = self.local(), self._global
+            here, fix = self.local(), self.global_fix()
             if here is None or fix is None:
-                raise FlightError("no MAVSDK position to fly to the start point from")
-            lat, lon, amsl = global_target(fix.value, here, (north, east, alt_m))
+                raise FlightError("no fresh MAVSDK position to fly to the start point from")
+            lat, lon, amsl = global_target(fix, here, (north, east, alt_m))
             _call(self.action.goto_location, lat, lon, amsl, math.nan)
             resend = time.monotonic() + 10.0
             while time.monotonic() < min(resend, end):
