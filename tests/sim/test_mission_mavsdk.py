@@ -15,8 +15,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from payload.mavlink.link import mavutil_v2
-from tools.sim.mission_mavsdk import MavsdkMission, connection_url, global_target, settled
-from tools.sim.vehicle import FlightError
+from tools.sim.mission_mavsdk import MavsdkMission, connection_url, global_target
+from tools.sim.vehicle import FlightError, settled
 
 
 def _haversine_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:

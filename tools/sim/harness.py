@@ -30,7 +30,7 @@ from .metrics import MAX_TARGET_AGE_MS, landing_metrics
 from .mission_mavsdk import MavsdkMission, connection_url
 from .scene import SimScene
 from .tap import MavlinkTap
-from .vehicle import FlightError, StatusText, VehicleLink
+from .vehicle import HOME_SETTLE_TOL_M, FlightError, StatusText, VehicleLink, settled
 
 log = logging.getLogger(__name__)
 
@@ -312,15 +312,17 @@ def _payload_fields(work: Path) -> dict:
 
 def _wait_home_settled(v: VehicleLink, timeout_s: float, window_s: float = 4.0) -> None:
     """PX4 re-sends HOME_POSITION while its estimator converges; take off only once its altitude held
-    within 0.2 m for `window_s` (else the AMSL take-off altitude is off by the change)."""
+    within HOME_SETTLE_TOL_M for `window_s` (else the AMSL take-off altitude is off by the change)."""
     end = time.monotonic() + timeout_s
-    ref, since = v.tm.home, time.monotonic()
+    samples: list[tuple[float, float]] = []
     while time.monotonic() < end:
-        home = v.tm.home
-        if ref is None or home is None or abs(home[2] - ref[2]) > 0.2:
-            ref, since = home, time.monotonic()
-        elif time.monotonic() - since >= window_s:
-            return
+        home, now = v.tm.home, time.monotonic()
+        if home is None:
+            samples.clear()
+        else:
+            samples.append((now, home[2]))
+            if settled(samples, now, window_s, HOME_SETTLE_TOL_M):
+                return
         time.sleep(0.2)
     raise FlightError(f"PX4 home altitude did not settle in {timeout_s:.0f} s")
 

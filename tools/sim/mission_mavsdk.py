@@ -22,14 +22,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from .vehicle import FlightError
+from .vehicle import HOME_SETTLE_TOL_M, FlightError, offset_latlon, settled
 
 log = logging.getLogger(__name__)
 
-EARTH_RADIUS_M = 6378137.0
 MAV_CMD_DO_SET_MODE = 176
 PX4_PRECLAND = (1.0, 4.0, 9.0)  # base mode custom, main mode AUTO, sub mode PRECLAND
-HOME_SETTLE_TOL_M = 0.2
 
 
 def connection_url(autopilot: str, instance: int) -> str:
@@ -50,24 +48,7 @@ def global_target(
     does not shift the target. Flat earth: the offsets are tens of metres."""
     lat, lon, amsl = here_global
     dn, de, dh = (w - h for w, h in zip(want_local, here_local, strict=True))
-    return (
-        lat + math.degrees(dn / EARTH_RADIUS_M),
-        lon + math.degrees(de / (EARTH_RADIUS_M * math.cos(math.radians(lat)))),
-        amsl + dh,
-    )
-
-
-def settled(samples: list[tuple[float, float]], now: float, window_s: float, tol: float) -> bool:
-    """Whether a value sampled as (time, value) has stayed within `tol` of its newest sample for the
-    last `window_s` before `now`: the samples of the window and the one in force at its start (a value
-    that is re-sent only when it changes counts as held). PX4's home altitude moves while its
-    estimator converges; the take-off altitude is taken from it."""
-    start = now - window_s
-    before = [v for t, v in samples if t <= start]
-    if not before:
-        return False
-    held = [before[-1]] + [v for t, v in samples if t > start]
-    return all(abs(v - held[-1]) <= tol for v in held)
+    return (*offset_latlon(lat, lon, dn, de), amsl + dh)
 
 
 def set_mode_command(target_system: int, params: tuple[float, ...]) -> dict:

@@ -29,6 +29,31 @@ PX4_SUB = {"TAKEOFF": 2, "LOITER": 3, "LAND": 6, "PRECLAND": 9}
 GIMBAL_COMPONENTS = (1, 154)  # the autopilot's mount driver, or a MAVLink gimbal (MAV_COMP_ID_GIMBAL)
 
 
+EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius: local offsets of tens of metres, flat earth
+HOME_SETTLE_TOL_M = 0.2  # PX4's home altitude counts as settled within this
+
+
+def offset_latlon(lat: float, lon: float, north_m: float, east_m: float) -> tuple[float, float]:
+    """(lat, lon) degrees `north_m`, `east_m` from (lat, lon): flat earth (offsets of tens of metres)."""
+    return (
+        lat + math.degrees(north_m / EARTH_RADIUS_M),
+        lon + math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(lat)))),
+    )
+
+
+def settled(samples: list[tuple[float, float]], now: float, window_s: float, tol: float) -> bool:
+    """Whether a value sampled as (time, value) has stayed within `tol` of its newest sample for the
+    last `window_s` before `now`: the samples of the window and the one in force at its start (a value
+    that is re-sent only when it changes counts as held). PX4's home altitude moves while its
+    estimator converges; the take-off altitude is taken from it."""
+    start = now - window_s
+    before = [v for t, v in samples if t <= start]
+    if not before:
+        return False
+    held = [before[-1]] + [v for t, v in samples if t > start]
+    return all(abs(v - held[-1]) <= tol for v in held)
+
+
 @dataclass(frozen=True)
 class GimbalSample:
     """One GIMBAL_DEVICE_ATTITUDE_STATUS as received: monotonic s, quaternion (w, x, y, z), and its
@@ -305,8 +330,7 @@ class VehicleLink:
             home = self.tm.home
         if home is None:
             raise FlightError("no HOME_POSITION from PX4")
-        lat = home[0] + math.degrees(north / 6378137.0)
-        lon = home[1] + math.degrees(east / (6378137.0 * math.cos(math.radians(home[0]))))
+        lat, lon = offset_latlon(home[0], home[1], north, east)
         # MAV_CMD_DO_REPOSITION as COMMAND_INT (lat/lon as degE7)
         self.mav.mav.command_int_send(
             self.sysid, 1, 0, 192, 0, 0, -1, 1, 0, math.nan, int(lat * 1e7), int(lon * 1e7), home[2] + alt_m
