@@ -1,7 +1,7 @@
 """Closed-loop landings over seeds on the real SITL autopilots (see docs/sim.md):
 
     python -m benchmarks.sim [--seeds 20] [--autopilot ardupilot --autopilot px4] [--scene procedural]
-                             [--model M] [--out out/sim]
+                             [--model M] [--mission pymavlink|mavsdk] [--gimbal] [--out out/sim]
 
 Each seed is flown with payload and as the control run (vertical landing); prints the aggregate
 (touchdown on safe ground, clearance, error to the chosen point, time to land, target gaps) and writes
@@ -28,6 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--autopilot", action="append", choices=("ardupilot", "px4"))
     p.add_argument("--scene", default="procedural")
     p.add_argument("--model", type=Path)
+    p.add_argument("--mission", choices=("pymavlink", "mavsdk"), default="pymavlink")
+    p.add_argument("--gimbal", action="store_true", help="camera on the stabilised gimbal (ArduPilot)")
     p.add_argument("--out", type=Path, default=Path("out/sim"))
     a = p.parse_args(argv)
     args = [
@@ -45,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
         args += ["--autopilot", ap]
     if a.model:
         args += ["--model", str(a.model)]
+    args += ["--mission", a.mission] + (["--gimbal"] if a.gimbal else [])
     return sim_main(args)
 
 

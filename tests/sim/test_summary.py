@@ -87,11 +87,16 @@ def test_latest_keeps_the_last_flight_of_a_seed_flown_again(tmp_path):
     assert (agg["flown"], agg["touchdown_safe"]) == (4, 3)
 
 
-def test_gimbal_and_fixed_mount_flights_are_not_pooled(tmp_path):
-    recs = [landing("ardupilot", 0, True, True), {**landing("ardupilot", 0, True, False), "mount": "gimbal"}]
+def test_flights_of_another_mount_or_mission_driver_are_not_pooled(tmp_path):
+    recs = [
+        landing("ardupilot", 0, True, True),
+        {**landing("ardupilot", 0, True, False), "mount": "gimbal"},
+        {**landing("ardupilot", 0, True, True), "mount": "gimbal", "mission": "mavsdk"},
+    ]
     a, out = tmp_path / "a.json", tmp_path / "m.json"
     a.write_text(json.dumps({"landings": recs}))
     assert main(["summary", str(a), "--report", str(out)]) == 0
     agg = json.loads(out.read_text())["aggregate"]
     assert agg["procedural ardupilot/payload"]["touchdown_safe"] == 1
     assert agg["procedural+gimbal ardupilot/payload"]["touchdown_safe"] == 0
+    assert agg["procedural+gimbal+mavsdk ardupilot/payload"]["touchdown_safe"] == 1

@@ -42,11 +42,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def scene_group(rec: dict) -> str:
-    """The scene a landing belongs to for the aggregate: its name without a trailing seed, and the
-    mount when it is not the fixed one (gimbal and fixed-mount flights are not pooled)."""
+    """The scene a landing belongs to for the aggregate: its name without a trailing seed, plus the
+    mount and the mission driver where they are not the defaults (fixed mount, pymavlink): flights
+    that differ in those are not pooled."""
     name = re.sub(r":\d+$", "", str(rec.get("scene", "?")))
-    mount = rec.get("mount", "fixed")
-    return name if mount == "fixed" else f"{name}+{mount}"
+    for field, default in (("mount", "fixed"), ("mission", "pymavlink")):
+        value = rec.get(field, default)
+        if value != default:
+            name += f"+{value}"
+    return name
 
 
 def markdown(aggregate: dict) -> str:
