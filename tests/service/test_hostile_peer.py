@@ -138,6 +138,10 @@ def test_uniform_damaged_and_frozen_camera_frames_never_give_a_target_live(fc):
             t0 = time.monotonic()
             time.sleep(2.0)
             grace = 1.0 + 0.35 if name == "frozen" else 0.35  # frozen: only after frame_gate.frozen_s
-            late = fc.of_type("LANDING_TARGET", since=t0 + grace)
+            # by capture time (time_usec: our monotonic clock), not arrival: on a loaded machine a
+            # frame captured before the picture froze may still be in flight after the grace
+            late = [
+                r for r in fc.of_type("LANDING_TARGET", since=t0) if r.msg.time_usec >= (t0 + grace) * 1e6
+            ]
             assert not late, f"{len(late)} targets from {name} frames"
             assert svc.health.frame_gate != "ok", name
