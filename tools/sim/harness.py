@@ -267,7 +267,7 @@ def fly(sc: Scenario) -> dict:
         if sc.gimbal_pitch_deg is not None:
             result["gimbal_samples"] = gimbal_stats(vehicle.tm.gimbal_samples)
             result["gimbal_samples_descent"] = gimbal_stats(vehicle.tm.gimbal_samples, t_land, t_down)
-        result["track"] = [(round(n_, 2), round(e_, 2), round(d_, 2)) for _, n_, e_, d_ in vehicle.tm.track]
+        result["track"] = _track(vehicle)
         if server is not None:
             result["camera_fps"] = _rate(server.send_times)
             result["render_ms_median"] = _median(server.render_ms)
@@ -278,8 +278,9 @@ def fly(sc: Scenario) -> dict:
             result["sitl_log_tail"] = sitl.log_tail(10)
         result.update(_payload_fields(work))  # what payload did meanwhile (starved? no site?)
         pose = vehicle.pose() if vehicle is not None else None
-        if pose is not None:  # where the vehicle was when the harness gave up
+        if pose is not None:  # where the vehicle was when the harness gave up, and how it got there
             result["pose_at_error_ned"] = [round(pose.north, 2), round(pose.east, 2), round(pose.down, 2)]
+            result["track"] = _track(vehicle)
     finally:
         result["phases_s"] = {k: round(v, 1) for k, v in phases.items()}
         if vehicle is not None:
@@ -298,6 +299,11 @@ def fly(sc: Scenario) -> dict:
         shutil.rmtree(work, ignore_errors=True)
         result["wall_s"] = round(time.monotonic() - t0, 1)
     return result
+
+
+def _track(vehicle: VehicleLink) -> list[tuple[float, float, float]]:
+    """The vehicle's local (north, east, down) positions through the flight, cm-rounded."""
+    return [(round(n, 2), round(e, 2), round(d, 2)) for _, n, e, d in vehicle.tm.track]
 
 
 def _payload_fields(work: Path) -> dict:
