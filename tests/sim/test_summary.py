@@ -100,3 +100,12 @@ def test_flights_of_another_mount_or_mission_driver_are_not_pooled(tmp_path):
     assert agg["procedural ardupilot/payload"]["touchdown_safe"] == 1
     assert agg["procedural+gimbal ardupilot/payload"]["touchdown_safe"] == 0
     assert agg["procedural+gimbal+mavsdk ardupilot/payload"]["touchdown_safe"] == 1
+
+
+def test_picture_names_keep_scenes_apart():
+    from tools.sim.commands.common import picture_name
+
+    assert picture_name("procedural:3", "px4", 3, True) == "sim-procedural-px4-3-payload.png"
+    real = picture_name("ortho:df-blan-pasture", "ardupilot", 0, False)
+    assert real == "sim-ortho_df-blan-pasture-ardupilot-0-control.png"
+    assert real != picture_name("procedural:0", "ardupilot", 0, False)

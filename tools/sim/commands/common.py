@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -114,6 +115,13 @@ def add_common_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("-v", "--verbose", action="store_true")
 
 
+def picture_name(scene: str, autopilot: str, seed: int, with_payload: bool) -> str:
+    """`sim-SCENE-AUTOPILOT-SEED-payload|control.png` (the scene's name without its seed, in file-name
+    characters): benches of different scenes can share a pictures folder."""
+    kind = re.sub(r"[^A-Za-z0-9_.-]+", "_", re.sub(r":\d+$", "", scene)).strip("_")
+    return f"sim-{kind}-{autopilot}-{seed}-{'payload' if with_payload else 'control'}.png"
+
+
 def fail(command: str, message: str) -> int:
     """Print `python -m tools.sim COMMAND: error: MESSAGE` (one line); the exit status 2."""
     print(f"{PROG} {command}: error: {message}", file=sys.stderr)
@@ -195,7 +203,7 @@ def fly_all(
                     draw(
                         scene,
                         rec,
-                        pictures / f"sim-{ap}-{seed}-{'payload' if with_payload else 'control'}.png",
+                        pictures / picture_name(scene.name, ap, seed, with_payload),
                     )
     report = write_report(args, landings)
     print(json.dumps(report["aggregate"], indent=1))
