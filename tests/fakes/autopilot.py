@@ -159,8 +159,13 @@ class SimAutopilot:
                     if self.gimbal_pitch_deg is not None:  # horizon-stabilised, yaw in the vehicle frame
                         half = math.radians(self.gimbal_pitch_deg) / 2
                         q = (math.cos(half), 0.0, math.sin(half), 0.0)
+                        flags = (  # ArduPilot's 44: roll and pitch locked, yaw in the vehicle frame
+                            mav.GIMBAL_DEVICE_FLAGS_ROLL_LOCK
+                            | mav.GIMBAL_DEVICE_FLAGS_PITCH_LOCK
+                            | mav.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME
+                        )
                         msg = mav.MAVLink_gimbal_device_attitude_status_message(
-                            0, 0, self.boot_ms(), 64, q, 0, 0, 0, 0
+                            0, 0, self.boot_ms(), flags, q, 0, 0, 0, 0
                         )
                         self._send_as(msg, 154)  # from the gimbal's own component id
                     next_slow = now + 0.1
