@@ -25,7 +25,8 @@ FX = (W / 2) / math.tan(math.radians(HFOV) / 2)  # the spec's fx = (W/2)/tan(HFO
 CX, CY = W / 2, H / 2
 CAPTURE = 50_000_000_000
 HEIGHT = 12.0
-YAW_IN_VEHICLE_FRAME, YAW_IN_EARTH_FRAME = 64, 128
+YAW_IN_VEHICLE_FRAME = mav.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME  # MAVLink 32
+YAW_IN_EARTH_FRAME = mav.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME  # MAVLink 64
 EXACT = 1e-9
 # the geometry tests look at the geometry, not at the plausibility bounds ([limits], tested in
 # test_service_bounds.py): rays far off nadir and steep tilts are allowed here
