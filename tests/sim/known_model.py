@@ -8,6 +8,7 @@ the SITL flight tests fly with it (`fly_known_model`).
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -46,6 +47,25 @@ def write_bright_is_safe_model(folder: Path, side: int = SIDE) -> Path:
     }
     (folder / "bright_safe.json").write_text(json.dumps(meta))
     return path
+
+
+PAD_START_NE = (-4.5, -3.0)  # unsafe ground beside the centred pad of `centred_pad_scene`
+
+
+def centred_pad_scene() -> SimScene:
+    """The ArduPilot flight tests' scene: one 6 m bright pad at home in 40 m of dark ground."""
+    from tools.sim.scene import bright_pad_scene
+
+    return bright_pad_scene(0, size_m=40.0, res_m=0.02, pad_centre_ne=(0.0, 0.0), pad_side_m=6.0)
+
+
+def process_gone(pid: int) -> bool:
+    """True when no process `pid` exists any more (the flight left nothing behind)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
 
 
 def fly_known_model(

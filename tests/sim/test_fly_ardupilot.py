@@ -8,32 +8,20 @@ ground, hovers and lands in LAND. Skips when the SITL binary is absent (a clone 
 
 from __future__ import annotations
 
-import os
-
 import pytest
-from known_model import fly_known_model
+from known_model import PAD_START_NE, centred_pad_scene, fly_known_model, process_gone
 
 from tools.sim.autopilot import missing_reason
-from tools.sim.scene import bright_pad_scene
 
 pytestmark = pytest.mark.slow
 
 REASON = missing_reason("ardupilot")
 
 
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    return False
-
-
 @pytest.mark.shared("sitl/arducopter")  # the prebuilt SITL of this workplace
 @pytest.mark.skipif(REASON is not None, reason=REASON or "")
 def test_ardupilot_lands_on_the_only_safe_area(tmp_path):
-    scene = bright_pad_scene(0, size_m=40.0, res_m=0.02, pad_centre_ne=(0.0, 0.0), pad_side_m=6.0)
-    start = (-4.5, -3.0)
+    scene, start = centred_pad_scene(), PAD_START_NE
     assert scene.lookup(*start) == (False, 0.0)  # the start point is unsafe ground
     rec = fly_known_model(tmp_path, "ardupilot", scene, start)
     assert "error" not in rec, rec.get("error")
@@ -50,4 +38,4 @@ def test_ardupilot_lands_on_the_only_safe_area(tmp_path):
     stream = rec["targets_descent"]
     assert stream["count"] > 50  # rates, gaps and ages are measured (bench), not asserted: machine load
     assert rec["payload_exit"] == 0
-    assert all(_gone(pid) for pid in rec["pids"])  # SITL and payload stopped
+    assert all(process_gone(pid) for pid in rec["pids"])  # SITL and payload stopped

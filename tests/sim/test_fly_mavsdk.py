@@ -8,13 +8,11 @@ Skips when the SITL binary or the mavsdk package is absent.
 from __future__ import annotations
 
 import importlib.util
-import os
 
 import pytest
-from known_model import fly_known_model
+from known_model import PAD_START_NE, centred_pad_scene, fly_known_model, process_gone
 
 from tools.sim.autopilot import missing_reason
-from tools.sim.scene import bright_pad_scene
 
 pytestmark = pytest.mark.slow
 
@@ -23,19 +21,10 @@ REASON = missing_reason("ardupilot") or (
 )
 
 
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    return False
-
-
 @pytest.mark.shared("sitl/arducopter")  # the prebuilt SITL of this workplace
 @pytest.mark.skipif(REASON is not None, reason=REASON or "")
 def test_mavsdk_flies_the_mission_and_ardupilot_lands_on_the_only_safe_area(tmp_path):
-    scene = bright_pad_scene(0, size_m=40.0, res_m=0.02, pad_centre_ne=(0.0, 0.0), pad_side_m=6.0)
-    start = (-4.5, -3.0)
+    scene, start = centred_pad_scene(), PAD_START_NE
     assert scene.lookup(*start) == (False, 0.0)  # the start point is unsafe ground
     rec = fly_known_model(tmp_path, "ardupilot", scene, start, mission="mavsdk")
     assert "error" not in rec, rec.get("error")
@@ -47,4 +36,4 @@ def test_mavsdk_flies_the_mission_and_ardupilot_lands_on_the_only_safe_area(tmp_
     assert "PrecLand: Init Complete" in rec["precland_texts"]
     assert rec["targets_descent"]["count"] > 50
     assert rec["payload_exit"] == 0
-    assert all(_gone(pid) for pid in rec["pids"])  # SITL and payload stopped
+    assert all(process_gone(pid) for pid in rec["pids"])  # SITL and payload stopped

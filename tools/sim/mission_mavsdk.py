@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from .vehicle import HOME_SETTLE_TOL_M, FlightError, offset_latlon, settled
+from .vehicle import HOME_SETTLE_TOL_M, FlightError, offset_latlon, settled, wait_until
 
 log = logging.getLogger(__name__)
 
@@ -276,12 +276,7 @@ def _call(fn: Callable, *args) -> None:
 
 
 def _wait(what: str, cond: Callable[[], bool], timeout_s: float) -> None:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if cond():
-            return
-        time.sleep(0.1)
-    raise FlightError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+    wait_until(what, cond, timeout_s, poll_s=0.1)
 
 
 _LOG_ROUTED = False

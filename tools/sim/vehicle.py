@@ -41,6 +41,16 @@ def offset_latlon(lat: float, lon: float, north_m: float, east_m: float) -> tupl
     )
 
 
+def wait_until(what: str, cond: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> None:
+    """Poll `cond` every `poll_s` until it holds; FlightError naming `what` after `timeout_s`."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():
+            return
+        time.sleep(poll_s)
+    raise FlightError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+
+
 def settled(samples: list[tuple[float, float]], now: float, window_s: float, tol: float) -> bool:
     """Whether a value sampled as (time, value) has stayed within `tol` of its newest sample for the
     last `window_s` before `now`: the samples of the window and the one in force at its start (a value
@@ -227,12 +237,7 @@ class VehicleLink:
             return self.tm.pose
 
     def wait(self, what: str, cond: Callable[[], bool], timeout_s: float) -> None:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if cond():
-                return
-            time.sleep(0.05)
-        raise FlightError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+        wait_until(what, cond, timeout_s)
 
     def text_seen(self, needle: str, since: float = 0.0) -> bool:
         with self._lock:
