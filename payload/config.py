@@ -47,6 +47,10 @@ class PerceptionConfig:
     min_clearance_px: float = 8.0  # minimum distance of the landing pixel to any unsafe pixel
     min_clearance_m: float = 0.0  # > 0: derive the pixel clearance from altitude and intrinsics
     hysteresis_px: float = 16.0  # keep the previous landing pixel unless a better one is this much better
+    ample_clearance_px: float = (
+        64.0  # this much clearance is enough: the pixel nearest the centre with it wins
+    )
+    ample_clearance_m: float = 0.0  # > 0: the ample clearance from altitude and intrinsics (when known)
 
 
 @dataclass
@@ -278,6 +282,10 @@ def validate_perception(p: PerceptionConfig) -> None:
         raise ConfigError(f"config key perception.e2_history: {p.e2_history} must be >= 1 (0: model default)")
     if p.square <= 0:
         raise ConfigError(f"config key perception.square: {p.square} must be > 0")
+    for name in ("ample_clearance_px", "ample_clearance_m"):
+        v = getattr(p, name)
+        if not v >= 0:  # also NaN
+            raise ConfigError(f"config key perception.{name}: {v} must be >= 0 (0: off)")
 
 
 def validate_frame_gate(g: FrameGateConfig) -> None:

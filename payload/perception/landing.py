@@ -6,10 +6,15 @@ from `cv2.distanceTransform` with the 5x5 chamfer mask (fast; within a few perce
 and the chosen pixel's clearance is then recomputed exactly, so the reported clearance and the
 minimum-clearance test are exact.
 
-Choice: let `best` be the largest clearance. With a previous choice whose exact clearance is still
->= the minimum and >= best - hysteresis, keep it (the target does not jump between similar sites).
-Otherwise take, among pixels within `TIE_PX` of `best`, the one nearest the image centre. None when
-no pixel has the minimum clearance (nothing safe is never a target).
+Choice: let `best` be the largest clearance. When an `ample` clearance is given and some pixel has
+it, take the pixel nearest the image centre among those with at least that much: any such site is as
+good as any other, and the nearest one moves the vehicle least, so a camera that follows its target
+sees it come to the centre and stay there (choosing the most open spot of every new view instead
+keeps a moving vehicle chasing a spot that moves with the view). Otherwise (nothing has the ample
+clearance, or none is given): with a previous choice whose exact clearance is still >= the minimum
+and >= best - hysteresis, keep it (the target does not jump between similar sites); else take, among
+pixels within `TIE_PX` of `best`, the one nearest the image centre. None when no pixel has the
+minimum clearance (nothing safe is never a target).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import cv2
 import numpy as np
 
 TIE_PX = 0.5  # clearances this close to the best count as equal: tie-break toward the centre
+AMPLE_CANDIDATES = 32  # nearest-to-centre candidates checked exactly before falling back
 
 
 @dataclass(frozen=True)
@@ -77,13 +83,18 @@ def choose_landing_pixel(
     min_clearance: float,
     previous: tuple[float, float] | None = None,
     hysteresis: float = 0.0,
+    ample: float = 0.0,
 ) -> LandingChoice | None:
-    """The landing pixel of a boolean safe mask (see module doc), or None."""
+    """The landing pixel of a boolean safe mask (see module doc), or None. Lengths in mask pixels."""
     if not safe.any():
         return None
     dist = clearance_map(safe)
     best = float(dist.max())
     h, w = safe.shape
+    if ample > 0:
+        choice = _nearest_ample(safe, dist, max(ample, min_clearance))
+        if choice is not None:
+            return choice
     if previous is not None:
         px, py = round(previous[0]), round(previous[1])
         if 0 <= px < w and 0 <= py < h and safe[py, px]:
@@ -98,6 +109,23 @@ def choose_landing_pixel(
         if c >= min_clearance:
             return LandingChoice(x, y, c)
     return _fallback_exact(safe, min_clearance)
+
+
+def _nearest_ample(safe: np.ndarray, dist: np.ndarray, ample: float) -> LandingChoice | None:
+    """The pixel nearest the centre whose exact clearance is >= `ample`, or None (none found)."""
+    ys, xs = np.nonzero(dist >= ample)
+    if ys.size == 0:
+        return None
+    h, w = safe.shape
+    d2 = (xs - (w - 1) / 2.0) ** 2 + (ys - (h - 1) / 2.0) ** 2
+    k = min(AMPLE_CANDIDATES, d2.size)
+    nearest = np.argpartition(d2, k - 1)[:k] if k < d2.size else np.arange(d2.size)
+    for i in nearest[np.argsort(d2[nearest], kind="stable")]:  # chamfer can overrate: check exactly
+        x, y = int(xs[i]), int(ys[i])
+        c = exact_clearance(safe, x, y, float(dist[y, x]))
+        if c >= ample:
+            return LandingChoice(x, y, c)
+    return None
 
 
 def _fallback_exact(safe: np.ndarray, min_clearance: float) -> LandingChoice | None:

@@ -18,9 +18,10 @@ advances once per call, so call it once per processed frame, in order.
 
 `min_clearance_px` (source pixels) overrides `cfg.min_clearance_px` for this frame; the service
 passes `landing.clearance_px_from_metres(cfg.min_clearance_m, range_m, fx)` when
-`cfg.min_clearance_m > 0`. All user-facing lengths (square side when > 1, clearances,
-hysteresis) are in source pixels; they are converted to mask pixels conservatively (the larger of
-the two axis scales), and reported clearances back with the smaller one.
+`cfg.min_clearance_m > 0`, and the same for `ample_clearance_px` (clearance that is enough: the
+pixel nearest the centre with it is chosen, see `landing`). All user-facing lengths (square side
+when > 1, clearances, hysteresis) are in source pixels; they are converted to mask pixels
+conservatively (the larger of the two axis scales), and reported clearances back with the smaller one.
 """
 
 from __future__ import annotations
@@ -243,6 +244,7 @@ class Perception:
         frame_shape: tuple[int, ...],
         min_clearance_px: float | None = None,
         *,
+        ample_clearance_px: float | None = None,
         preprocess_ms: float | None = None,
         frame: np.ndarray | None = None,
     ) -> FrameDecision:
@@ -275,8 +277,13 @@ class Perception:
         if self._previous is not None:
             px, py = geo.to_model(*self._previous)
             previous = (float(px), float(py))
+        ample_src = self.cfg.ample_clearance_px if ample_clearance_px is None else float(ample_clearance_px)
         choice = landing.choose_landing_pixel(
-            ~unsafe, max(min_src, 0.0) * to_mask, previous, self.cfg.hysteresis_px * to_mask
+            ~unsafe,
+            max(min_src, 0.0) * to_mask,
+            previous,
+            self.cfg.hysteresis_px * to_mask,
+            max(ample_src, 0.0) * to_mask,
         )
         landing_px = clearance = None
         if choice is not None:

@@ -66,8 +66,19 @@ class DecisionPolicy:
             from payload.perception.landing import clearance_px_from_metres
 
             min_clear = clearance_px_from_metres(m, height, intr.fx)
+        ample = None
+        ample_m = self.cfg.perception.ample_clearance_m
+        if ample_m > 0 and height is not None:  # without a height: the configured pixels
+            from payload.perception.landing import clearance_px_from_metres
+
+            ample = clearance_px_from_metres(ample_m, height, intr.fx)
         decision = perception.decide(
-            result, frame.t_ns / 1e9, frame.image.shape, min_clear, frame=frame.image
+            result,
+            frame.t_ns / 1e9,
+            frame.image.shape,
+            min_clear,
+            ample_clearance_px=ample,
+            frame=frame.image,
         )
         self.square_safe = bool(decision.square_safe)
         self.gate_reason = decision.gate_reason

@@ -127,3 +127,25 @@ def test_shadows_darken_the_ground_behind_a_box() -> None:
     west, east = cam.project(np.array([[-4.0, 0.0, 0.0], [4.0, 0.0, 0.0]]))[0].round().astype(int)
     gray = view.gray()
     assert gray[west[1], west[0]] < 0.7 * gray[east[1], east[0]]
+
+
+def test_sun_glints_sparkle_on_water_only() -> None:
+    """Glints add light to water pixels alone, more of them the larger the amount; none at 0."""
+    from tools.dataset.terrain import MATERIAL_IDS
+
+    mesh = plane()
+    half = mesh.vertices[:, 0] < 0  # west half water, east half grass
+    mesh.material = np.where(half, MATERIAL_IDS["river"], MATERIAL_IDS["grass"]).astype(mesh.material.dtype)
+    renderer = Renderer(mesh)
+    cam = Camera(200, 200, *intrinsics(200, 200, 60.0), position=np.array([0.0, 0.0, 8.0]),
+                 rotation=look_at(np.array([0.0, 0.0, 8.0]), np.zeros(3)))  # fmt: skip
+    dry = renderer.render(cam, FLAT_LIGHT).gray()
+    some = renderer.render(cam, Lighting(90.0, ambient=1.0, shadows=False, glints=0.3)).gray()
+    many = renderer.render(cam, Lighting(90.0, ambient=1.0, shadows=False, glints=1.0)).gray()
+    world_x = cam.pixel_rays()[:, 0].reshape(200, 200)  # nadir camera: ray x has the sign of ground x
+    water, land = world_x < -0.05, world_x > 0.05
+    np.testing.assert_array_equal(some[land], dry[land])
+    np.testing.assert_array_equal(many[land], dry[land])
+    assert (some >= dry - 1e-6).all()
+    lit_some, lit_many = (some - dry > 0.1)[water].mean(), (many - dry > 0.1)[water].mean()
+    assert 0.0 < lit_some < lit_many < 0.5

@@ -52,3 +52,44 @@ def test_labels_come_from_geometry_not_appearance(world: LabelledScene) -> None:
     assert share("water") == 0.0
     assert share("tree") < 0.1 and share("lava") < 0.3
     assert (world.mesh.safety[mat == MATERIAL_IDS["person"]] <= 0.5).all()
+
+
+def test_no_rivers_leaves_the_world_as_it_was() -> None:
+    """`rivers=0` (the default) draws nothing extra: every earlier seed's world is unchanged."""
+    small = TerrainOptions(size_m=40.0, spacing_m=0.5)
+    a = generate_terrain(4, small)
+    b = generate_terrain(4, TerrainOptions(size_m=40.0, spacing_m=0.5, rivers=0))
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    np.testing.assert_array_equal(a.colors, b.colors)
+    assert not (a.material == MATERIAL_IDS["river"]).any()
+
+
+def test_a_river_is_flat_water_labelled_unsafe_between_banks() -> None:
+    """A river is level enough for geometry to call it safe, so only its override makes it unsafe;
+    its banks are ground again (grass or dirt), and its colour is one of the real rivers' looks."""
+    opts = TerrainOptions(size_m=128.0, spacing_m=0.25, rivers=1)
+    scene = procedural_scene(11, opts, LabelOptions(), FeatureOptions())
+    mesh = scene.mesh
+    n = round(128 / 0.25) + 1
+    ground = np.arange(len(mesh.material)) < n * n
+    river = ground & (mesh.material == MATERIAL_IDS["river"])
+    assert 0.03 < river.sum() / ground.sum() < 0.5  # a wide river, not the whole world
+    assert (mesh.safety[river] <= 0.5).all()
+    assert mesh.override[river].all()
+    assert np.array_equal(mesh.override[ground], (mesh.material[ground] == MATERIAL_IDS["river"])
+                          | (mesh.material[ground] == MATERIAL_IDS["water"]))  # fmt: skip
+    # flat: the water surface's slope between neighbouring grid points is far under 8 degrees
+    z = mesh.vertices[: n * n, 2].reshape(n, n)
+    wet = river[: n * n].reshape(n, n)
+    both = wet[:, 1:] & wet[:, :-1]
+    assert np.degrees(np.arctan(np.abs(np.diff(z, axis=1))[both].max() / 0.25)) < 2.0
+    assert 0.0 < mesh.colors[river].mean() < 0.6
+
+
+def test_rivers_do_not_change_the_label_rules(world: LabelledScene) -> None:
+    """The same seed with a river: everything away from the water keeps its materials' safety shares."""
+    opts = TerrainOptions(size_m=128.0, spacing_m=0.25, rivers=1)
+    wet = procedural_scene(11, opts, LabelOptions(), FeatureOptions()).mesh
+    mat, safe = wet.material, wet.safety > 0.5
+    grass = mat == MATERIAL_IDS["grass"]
+    assert safe[grass].mean() > 0.6

@@ -309,3 +309,81 @@ def test_a_previous_choice_that_became_unsafe_is_never_kept():
     safe[2, 3] = False
     c = choose_landing_pixel(safe, 0.0, previous=(3.0, 2.0), hysteresis=100.0)
     assert safe[c.y, c.x] and (c.x, c.y) != (3, 2)
+
+
+# --- ample clearance: the nearest pixel with enough room ------------------------------------------
+@settings(max_examples=150, deadline=None)
+@given(st.one_of(masks, structured_masks()), st.floats(0, 6), st.floats(0.5, 8))
+def test_ample_choice_is_the_nearest_to_the_centre_with_that_much_room(safe, min_clear, ample):
+    """Oracle (brute-force Euclidean transform): when some pixel has clearance >= max(ample, minimum),
+    the choice has it too and no pixel with it is nearer the centre; otherwise the rule without
+    `ample` applies."""
+    exact = brute_clearance(safe)
+    need = max(ample, min_clear)
+    got = choose_landing_pixel(safe, min_clear, ample=ample)
+    h, w = safe.shape
+    d2 = (np.mgrid[0:h, 0:w][1] - (w - 1) / 2) ** 2 + (np.mgrid[0:h, 0:w][0] - (h - 1) / 2) ** 2
+    roomy = exact >= need
+    if roomy.any():
+        assert got is not None and exact[got.y, got.x] >= need
+        assert got.clearance == pytest.approx(exact[got.y, got.x], abs=1e-9)
+        assert d2[got.y, got.x] <= d2[roomy].min() + 1e-9 or _chamfer_missed(safe, roomy, need)
+    else:
+        assert got == choose_landing_pixel(safe, min_clear)
+
+
+def _chamfer_missed(safe: np.ndarray, roomy: np.ndarray, need: float) -> bool:
+    """The chamfer transform underrates some pixels with exactly enough room (it is within a few
+    percent of Euclidean): those it rates below `need` are not candidates. True when that explains
+    a nearer roomy pixel being passed over."""
+    return bool((roomy & (clearance_map(safe) < need)).any())
+
+
+def test_ample_room_everywhere_gives_the_centre_and_ignores_a_previous_choice():
+    big = np.ones((41, 41), bool)  # clearance 21 at the centre
+    c = choose_landing_pixel(big, 2.0, previous=(8.0, 30.0), hysteresis=100.0, ample=6.0)
+    assert (c.x, c.y) == (20, 20)
+
+
+def test_ample_prefers_a_near_site_with_enough_room_to_the_most_open_one():
+    safe = np.ones((41, 81), bool)
+    safe[:, 36:40] = False  # a hedge just left of the centre (40, 20); the left field is the more open one
+    safe[:, 60:] = False  # the right field ends 20 px to the right of the centre
+    near = choose_landing_pixel(safe, 2.0, ample=6.0)
+    most_open = choose_landing_pixel(safe, 2.0)
+    assert near.x >= 40 and near.clearance >= 6.0  # right of the hedge, as close to the centre as fits
+    assert abs(near.x - 40) <= 6
+    assert most_open.x < 36  # without `ample`: the more open field beyond the hedge
+    assert choose_landing_pixel(safe, 2.0, ample=30.0) == most_open  # nothing that roomy: old rule
+
+
+def _walk(ground: np.ndarray, start: tuple[int, int], view: int, steps: int, **rule) -> float:
+    """A camera over a ground map that moves half-way to its chosen pixel each frame (a vehicle
+    following its target); returns how far (in ground pixels) it ends from where it started."""
+    y, x = start
+    half = view // 2
+    previous = None
+    for _ in range(steps):
+        window = ground[y - half : y + half + 1, x - half : x + half + 1]
+        c = choose_landing_pixel(window, 3.0, previous=previous, **rule)
+        if c is None:
+            break
+        dy, dx = round((c.y - half) / 2), round((c.x - half) / 2)
+        y, x = y + dy, x + dx
+        previous = (float(c.x - dx), float(c.y - dy))  # the same pixel of the next view, as decide() keeps it
+    return float(np.hypot(y - start[0], x - start[1]))
+
+
+def test_a_vehicle_following_its_target_over_open_ground_stops_instead_of_walking():
+    """Open ground with scattered small hazards (a pasture with bushes): choosing the most open spot of
+    each new view walks the vehicle on and on; the nearest spot with ample room brings it to a stop."""
+    rng = np.random.default_rng(4)
+    ground = np.ones((1200, 1200), bool)
+    for yy, xx in rng.integers(0, 1200, (260, 2)):
+        ground[yy : yy + 6, xx : xx + 6] = False
+    start = (600, 600)
+    ground[585:616, 585:616] = True  # the start itself is clear
+    ample = _walk(ground, start, 121, 60, ample=12.0)
+    most_open = _walk(ground, start, 121, 60, hysteresis=8.0)
+    assert ample < 20.0
+    assert most_open > 3 * ample + 20.0

@@ -92,6 +92,13 @@ def test_bad_configured_e1_e2_is_a_config_error():
         Perception(META, PerceptionConfig(e2_history=-1), SPEC)
 
 
+@pytest.mark.parametrize("key", ["ample_clearance_px", "ample_clearance_m"])
+@pytest.mark.parametrize("value", [-1.0, float("nan")])
+def test_a_negative_or_nan_ample_clearance_is_a_config_error(key, value):
+    with pytest.raises(ConfigError, match=rf"perception\.{key}: .* must be >= 0 \(0: off\)"):
+        Perception(META, PerceptionConfig(**{key: value}), SPEC)
+
+
 def test_the_papers_double_255_normalization_reaches_the_model_input():
     """Input scaled by 1/255 twice: real = pixel / 65025, quantized with the tensor's 1/255 scale."""
     meta = dataclasses.replace(META, input_scale=1 / 255 / 255)

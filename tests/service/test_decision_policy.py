@@ -41,10 +41,17 @@ class StandInPerception:
         self.history_full = history_full
         self.calls: list[dict] = []
 
-    def decide(self, result, timestamp, frame_shape, min_clearance_px=None, *, frame=None):
+    def decide(
+        self, result, timestamp, frame_shape, min_clearance_px=None, *, ample_clearance_px=None, frame=None
+    ):
         self.calls.append(
             dict(
-                result=result, timestamp=timestamp, shape=frame_shape, min_clear=min_clearance_px, frame=frame
+                result=result,
+                timestamp=timestamp,
+                shape=frame_shape,
+                min_clear=min_clearance_px,
+                ample=ample_clearance_px,
+                frame=frame,
             )
         )
         return self.decision
@@ -73,9 +80,10 @@ def telemetry(height: float | None = HEIGHT, rx: int = T, roll: float = 0.0) -> 
     return t
 
 
-def config(min_clearance_m: float = 0.0, **cam) -> Config:
+def config(min_clearance_m: float = 0.0, ample_clearance_m: float = 0.0, **cam) -> Config:
     cam = {"hfov_deg": HFOV, "use_gimbal_attitude": False, **cam}
-    return Config(camera=CameraConfig(**cam), perception=PerceptionConfig(min_clearance_m=min_clearance_m))
+    perception = PerceptionConfig(min_clearance_m=min_clearance_m, ample_clearance_m=ample_clearance_m)
+    return Config(camera=CameraConfig(**cam), perception=perception)
 
 
 def frame(index: int = 7, w: int = W, h: int = H, t_ns: int = T) -> Frame:
@@ -180,6 +188,20 @@ def test_a_clearance_in_metres_uses_the_focal_length_of_the_frames_received():
     perc = StandInPerception(decision())
     p.decide(frame(), None, perc, T)
     assert perc.calls[0]["min_clear"] == pytest.approx(3.0 * FX / HEIGHT)  # fx of 320 px, not of 640
+
+
+def test_an_ample_clearance_in_metres_becomes_pixels_and_without_a_height_stays_the_pixel_setting():
+    """The ample clearance only ranks safe pixels (never makes one safe): with no height known the
+    target still goes out, chosen with the configured pixel value (None: the pipeline's own)."""
+    p = policy(config(ample_clearance_m=4.0))
+    perc = StandInPerception(decision())
+    assert p.decide(frame(), None, perc, T) is not None
+    assert perc.calls[0]["ample"] == pytest.approx(4.0 * FX / HEIGHT)
+    assert perc.calls[0]["min_clear"] is None
+    p = policy(config(ample_clearance_m=4.0), telemetry(height=None))
+    perc = StandInPerception(decision())
+    p.decide(frame(), None, perc, T)
+    assert perc.calls[0]["ample"] is None
 
 
 def test_a_clearance_in_metres_with_no_height_is_no_target():

@@ -3,7 +3,7 @@ sun angle and shadows, brightness, contrast, gamma, blur and sensor noise."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -24,16 +24,20 @@ class AugmentOptions:
     blur_prob: float = 0.4
     blur_sigma_px: tuple[float, float] = (0.4, 1.5)
     noise_sigma: tuple[float, float] = (0.0, 0.03)  # Gaussian noise, fraction of full scale
+    glint_prob: float = 0.0  # fraction of images with sun glints on water (0: no draw at all)
 
 
 def sample_lighting(rng: np.random.Generator, opts: AugmentOptions) -> Lighting:
-    """A random sun and ambient level."""
-    return Lighting(
+    """A random sun and ambient level (and sun glints on water when `opts.glint_prob` > 0)."""
+    light = Lighting(
         sun_elevation_deg=float(rng.uniform(*opts.sun_elevation_deg)),
         sun_azimuth_deg=float(rng.uniform(0.0, 360.0)),
         ambient=float(rng.uniform(*opts.ambient)),
         shadows=bool(rng.random() < opts.shadow_prob),
     )
+    if opts.glint_prob > 0 and rng.random() < opts.glint_prob:
+        light = replace(light, glints=float(rng.uniform(0.05, 1.0)))
+    return light
 
 
 def photometric(image: np.ndarray, rng: np.random.Generator, opts: AugmentOptions) -> np.ndarray:

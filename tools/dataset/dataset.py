@@ -118,6 +118,7 @@ def render_pair(
         "sun_elevation_deg": light.sun_elevation_deg,
         "sun_azimuth_deg": light.sun_azimuth_deg,
         "shadows": int(light.shadows),
+        "glints": light.glints,
         "safe_fraction": float((mask > 0).mean()),
     }
     return to_uint8(gray), mask, record

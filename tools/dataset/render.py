@@ -13,10 +13,12 @@ from embreex.mesh_construction import TriangleMesh
 
 from .camera import Camera
 from .mesh import SurfaceMesh
-from .terrain import TEXTURE_AMPLITUDE
+from .terrain import MATERIAL_IDS, TEXTURE_AMPLITUDE, WATER_MATERIALS
 
 SKY = np.array([0.78, 0.80, 0.83], dtype=np.float32)
 TEXTURE_TILE_M = (1.7, 13.0)  # periods of the fine and coarse detail textures
+GLINT_TILE_M = (5.3, 37.0)  # periods of the sun-glint texture (1 cm texels) and of its patchiness
+WATER_IDS = np.array([MATERIAL_IDS[m] for m in WATER_MATERIALS])
 
 
 @dataclass(frozen=True)
@@ -29,6 +31,7 @@ class Lighting:
     ambient: float = 0.35
     shadows: bool = True
     shadow_stride: int = 2
+    glints: float = 0.0  # sun glints on water, 0 (none) .. 1 (a sparkling surface)
 
     def sun(self) -> np.ndarray:
         el, az = np.radians(self.sun_elevation_deg), np.radians(self.sun_azimuth_deg)
@@ -68,6 +71,7 @@ class Renderer:
         self._safety = mesh.safety.astype(np.float32)
         rng = np.random.default_rng(texture_seed)
         self._textures = [_tile_texture(rng, 256) for _ in TEXTURE_TILE_M]
+        self._glint = _tile_texture(np.random.default_rng([texture_seed, 99]), 512)
         self._rays: dict[tuple, np.ndarray] = {}
         self._top = float(mesh.vertices[:, 2].max()) + 100.0
         # embree builds its BVH on the first query: do it now, before any fork to worker processes.
@@ -138,6 +142,8 @@ class Renderer:
         if light.shadows:
             diffuse *= self._visibility(points, normals, sun, hit, (h, w), light.shadow_stride)
         color = albedo * (light.ambient + (1.0 - light.ambient) * diffuse)[:, None]
+        if light.glints > 0:
+            color += self._glints(points, faces, hit, light.glints)[:, None]
         color = np.where(hit[:, None], color, SKY)
         return View(
             color=np.clip(color, 0.0, 1.0).reshape(h, w, 3).astype(np.float32),
@@ -156,6 +162,22 @@ class Renderer:
             ij = np.floor(points[:, :2] / period * n).astype(np.int64) % n
             detail += tex[ij[:, 1], ij[:, 0]]
         return 1.0 + amp * detail * 0.5
+
+    def _glints(self, points: np.ndarray, faces: np.ndarray, hit: np.ndarray, amount: float) -> np.ndarray:
+        """Specular sparkles on water (added light): the brightest texels of a fine world-anchored
+        texture, more of them the larger `amount`; 0 off water."""
+        water = hit & np.isin(self.mesh.material[faces[:, 0]], WATER_IDS)
+        out = np.zeros(len(points), dtype=np.float32)
+        if not water.any():
+            return out
+        n = self._glint.shape[0]
+        fine, patches = (
+            self._glint[ij[:, 1], ij[:, 0]]
+            for ij in (np.floor(points[water, :2] / p * n).astype(np.int64) % n for p in GLINT_TILE_M)
+        )
+        threshold = 0.95 - 0.55 * float(np.clip(amount, 0.0, 1.0)) - 0.5 * patches  # ripple patches
+        out[water] = np.clip((fine - threshold) * 4.0, 0.0, 1.0)
+        return out
 
     def _visibility(
         self,

@@ -31,7 +31,17 @@ MATERIALS: dict[str, tuple[tuple[float, float, float], float, float]] = {
     "person": ((0.60, 0.20, 0.20), 0.30, 0.10),
     "post": ((0.88, 0.88, 0.88), 0.03, 0.03),
     "moss": ((0.36, 0.40, 0.22), 0.25, 0.35),
+    "river": ((0.30, 0.28, 0.20), 0.10, 0.10),
 }
+WATER_MATERIALS = ("water", "river")
+# river water as real ones look from above (linear RGB): silty brown, green, grey-blue, dark, pale
+RIVER_COLORS = (
+    (0.30, 0.27, 0.17),
+    (0.20, 0.27, 0.18),
+    (0.24, 0.29, 0.33),
+    (0.09, 0.11, 0.12),
+    (0.45, 0.44, 0.38),
+)
 MATERIAL_IDS = {name: i for i, name in enumerate(MATERIALS)}
 TEXTURE_AMPLITUDE = np.array([m[2] for m in MATERIALS.values()], dtype=np.float32)
 
@@ -42,6 +52,7 @@ class TerrainOptions:
 
     size_m: float = 128.0  # side of the square world
     spacing_m: float = 0.125  # height-field grid spacing
+    rivers: int = 0  # wide rivers across the world (0: the worlds every earlier seed gave)
 
 
 def value_noise(rng: np.random.Generator, n: int, cells: int) -> np.ndarray:
@@ -226,6 +237,31 @@ def _pond(w: _World, cx: float, cy: float, r: float) -> None:
     w.override[water] = True
 
 
+def _river(w: _World, rng: np.random.Generator) -> None:
+    """A wide meandering river: flat water (geometry calls it safe, so it is overridden unsafe) between
+    sloped banks, in one of the colours real rivers show, with its own random draws (`rng`)."""
+    p0 = (rng.uniform(0.3, 0.7) * w.size, rng.uniform(0.3, 0.7) * w.size)
+    angle = rng.uniform(0, np.pi)
+    along, across = _strip_distance(w, p0, angle)
+    across = across - rng.uniform(4, 12) * np.sin(along / rng.uniform(20, 50) + rng.uniform(0, 6.3))
+    half = rng.uniform(5.0, 16.0)
+    bank_w = rng.uniform(1.5, 3.0)
+    water = np.abs(across) <= half
+    bank = (np.abs(across) <= half + bank_w) & ~water
+    k = max(3, round(20.0 / w.spacing) | 1)
+    level = cv2.blur(w.h.astype(np.float32), (k, k)).astype(np.float64) - rng.uniform(0.3, 0.7)
+    w.h[water] = level[water]
+    t = (np.abs(across[bank]) - half) / bank_w  # 0 at the water's edge, 1 at the top of the bank
+    w.h[bank] = level[bank] + t * (w.h[bank] - level[bank])
+    w.mat[water] = MATERIAL_IDS["river"]
+    w.mat[bank] = MATERIAL_IDS["dirt" if rng.random() < 0.5 else "grass"]
+    base = np.array(MATERIALS["river"][0], dtype=np.float32)
+    color = np.array(RIVER_COLORS[rng.integers(len(RIVER_COLORS))], dtype=np.float32)
+    w.tint[water] = color * rng.uniform(0.85, 1.15) / base
+    w.override[water] = True
+    w.strips.append((p0, angle, half + bank_w + 12.0))
+
+
 def _goal_and_posts(w: _World, cx: float, cy: float, r: float) -> None:
     """A football goal (posts and crossbar, 7.3 x 2.4 m) and free-standing posts on grass."""
     rng = w.rng
@@ -299,6 +335,8 @@ def generate_terrain(seed: int, opts: TerrainOptions | None = None) -> SurfaceMe
     w.mat[dirt] = MATERIAL_IDS["dirt"]
     _runway(w)
     _road(w)
+    for k in range(opts.rivers):  # own random stream: rivers=0 leaves every other draw as it was
+        _river(w, np.random.default_rng([seed, 7919, k]))
     kinds = list(FEATURES) + list(rng.choice(FEATURES, 3))
     rng.shuffle(kinds)
     for (x, y, r), kind in zip(_place_discs(w, len(kinds)), kinds, strict=False):
@@ -314,7 +352,7 @@ def _to_mesh(w: _World) -> SurfaceMesh:
     var = np.array([m[1] for m in MATERIALS.values()], dtype=np.float32)
     patches = np.stack([w.noise([6.0, 2.0, 0.7]) for _ in range(3)], axis=-1)
     lum = w.noise([10.0, 3.0])[..., None]
-    colors = base[w.mat] * (1.0 + var[w.mat][..., None] * (0.6 * lum + 0.4 * patches))
+    colors = base[w.mat] * (1.0 + var[w.mat][..., None] * (0.6 * lum + 0.4 * patches)) * w.tint
     verts = np.stack([w.x, w.y, w.h], axis=-1).reshape(-1, 3)
     ground = SurfaceMesh(
         vertices=verts,

@@ -43,6 +43,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "camera's effects (exposure, vignetting, haze, cloud shadows, defocus/motion blur, noise, JPEG)",
     )
     p.add_argument(
+        "--glints",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="share of images with sun glints (sparkles) on water, 0..1 (default 0: none)",
+    )
+    p.add_argument(
         "--min-hit-fraction",
         type=float,
         default=0.0,
@@ -58,6 +65,8 @@ def main(args: argparse.Namespace) -> int:
 
     if args.count < 1:
         raise ValueError("--count must be at least 1")
+    if not 0.0 <= args.glints <= 1.0:
+        raise ValueError(f"--glints must be a share between 0 and 1, not {args.glints}")
     cam = CameraOptions(
         width=args.width,
         height=args.height,
@@ -74,7 +83,7 @@ def main(args: argparse.Namespace) -> int:
         augment=not args.no_augment,
         safe_level=args.safe_level,
         camera=cam,
-        photometric=AugmentOptions(),
+        photometric=AugmentOptions(glint_prob=args.glints),
         camera_effects=args.camera_effects,
         min_hit_fraction=args.min_hit_fraction,
     )

@@ -85,6 +85,12 @@ def add_scene_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("procedural terrain (used when no survey is given)")
     g.add_argument("--terrain-size", type=float, default=128.0, help="side of the procedural world, m")
     g.add_argument("--terrain-spacing", type=float, default=0.125, help="height-field grid spacing, m")
+    g.add_argument(
+        "--rivers",
+        type=int,
+        default=0,
+        help="wide rivers (flat water, labelled unsafe) across each procedural world (default 0)",
+    )
 
 
 def add_camera_args(p: argparse.ArgumentParser, width: int, height: int) -> None:
@@ -156,7 +162,9 @@ def options(args: argparse.Namespace) -> tuple[LabelOptions, FeatureOptions, Sur
         mesh_cell_m=args.mesh_cell,
         mesh_height=args.mesh_height,
     )
-    terrain = TerrainOptions(size_m=args.terrain_size, spacing_m=args.terrain_spacing)
+    if args.rivers < 0:
+        raise ValueError(f"--rivers must be 0 or more, not {args.rivers}")
+    terrain = TerrainOptions(size_m=args.terrain_size, spacing_m=args.terrain_spacing, rivers=args.rivers)
     return labels, features, survey, terrain
 
 
