@@ -7,10 +7,11 @@ and the chosen pixel's clearance is then recomputed exactly, so the reported cle
 minimum-clearance test are exact.
 
 Choice: let `best` be the largest clearance. When an `ample` clearance is given and some pixel has
-it, take the pixel nearest the image centre among those with at least that much: any such site is as
-good as any other, and the nearest one moves the vehicle least, so a camera that follows its target
-sees it come to the centre and stay there (choosing the most open spot of every new view instead
-keeps a moving vehicle chasing a spot that moves with the view). Otherwise (nothing has the ample
+it, take the pixel nearest the `reference` pixel (where the vehicle is: the pixel that looks straight
+down; the image centre when not given) among those with at least that much: any such site is as
+good as any other, and the nearest one moves the vehicle least, so the vehicle settles over it
+(choosing the most open spot of every new view instead keeps a moving vehicle chasing a spot that
+moves with the view). Otherwise (nothing has the ample
 clearance, or none is given): with a previous choice whose exact clearance is still >= the minimum
 and >= best - hysteresis, keep it (the target does not jump between similar sites); else take, among
 pixels within `TIE_PX` of `best`, the one nearest the image centre. None when no pixel has the
@@ -84,6 +85,7 @@ def choose_landing_pixel(
     previous: tuple[float, float] | None = None,
     hysteresis: float = 0.0,
     ample: float = 0.0,
+    reference: tuple[float, float] | None = None,
 ) -> LandingChoice | None:
     """The landing pixel of a boolean safe mask (see module doc), or None. Lengths in mask pixels."""
     if not safe.any():
@@ -92,7 +94,7 @@ def choose_landing_pixel(
     best = float(dist.max())
     h, w = safe.shape
     if ample > 0:
-        choice = _nearest_ample(safe, dist, max(ample, min_clearance))
+        choice = _nearest_ample(safe, dist, max(ample, min_clearance), reference)
         if choice is not None:
             return choice
     if previous is not None:
@@ -111,13 +113,16 @@ def choose_landing_pixel(
     return _fallback_exact(safe, min_clearance)
 
 
-def _nearest_ample(safe: np.ndarray, dist: np.ndarray, ample: float) -> LandingChoice | None:
-    """The pixel nearest the centre whose exact clearance is >= `ample`, or None (none found)."""
+def _nearest_ample(
+    safe: np.ndarray, dist: np.ndarray, ample: float, reference: tuple[float, float] | None
+) -> LandingChoice | None:
+    """The pixel nearest `reference` (default: the centre) whose exact clearance is >= `ample`, or None."""
     ys, xs = np.nonzero(dist >= ample)
     if ys.size == 0:
         return None
     h, w = safe.shape
-    d2 = (xs - (w - 1) / 2.0) ** 2 + (ys - (h - 1) / 2.0) ** 2
+    rx, ry = reference if reference is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
+    d2 = (xs - rx) ** 2 + (ys - ry) ** 2
     k = min(AMPLE_CANDIDATES, d2.size)
     nearest = np.argpartition(d2, k - 1)[:k] if k < d2.size else np.arange(d2.size)
     for i in nearest[np.argsort(d2[nearest], kind="stable")]:  # chamfer can overrate: check exactly

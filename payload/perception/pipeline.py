@@ -19,9 +19,11 @@ advances once per call, so call it once per processed frame, in order.
 `min_clearance_px` (source pixels) overrides `cfg.min_clearance_px` for this frame; the service
 passes `landing.clearance_px_from_metres(cfg.min_clearance_m, range_m, fx)` when
 `cfg.min_clearance_m > 0`, and the same for `ample_clearance_px` (clearance that is enough: the
-pixel nearest the centre with it is chosen, see `landing`). All user-facing lengths (square side
-when > 1, clearances, hysteresis) are in source pixels; they are converted to mask pixels
-conservatively (the larger of the two axis scales), and reported clearances back with the smaller one.
+pixel nearest `reference_px`, where the vehicle is, with it is chosen, see `landing`; the
+service passes the pixel that looks straight down, replay none: the image centre). All
+user-facing lengths (square side when > 1, clearances, hysteresis) are in source pixels; they are
+converted to mask pixels conservatively (the larger of the two axis scales), and reported clearances
+back with the smaller one.
 """
 
 from __future__ import annotations
@@ -245,6 +247,7 @@ class Perception:
         min_clearance_px: float | None = None,
         *,
         ample_clearance_px: float | None = None,
+        reference_px: tuple[float, float] | None = None,
         preprocess_ms: float | None = None,
         frame: np.ndarray | None = None,
     ) -> FrameDecision:
@@ -278,12 +281,17 @@ class Perception:
             px, py = geo.to_model(*self._previous)
             previous = (float(px), float(py))
         ample_src = self.cfg.ample_clearance_px if ample_clearance_px is None else float(ample_clearance_px)
+        reference = None
+        if reference_px is not None and all(np.isfinite(reference_px)):
+            rx, ry = geo.to_model(*reference_px)
+            reference = (float(rx), float(ry))
         choice = landing.choose_landing_pixel(
             ~unsafe,
             max(min_src, 0.0) * to_mask,
             previous,
             self.cfg.hysteresis_px * to_mask,
             max(ample_src, 0.0) * to_mask,
+            reference,
         )
         landing_px = clearance = None
         if choice is not None:

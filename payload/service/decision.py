@@ -15,7 +15,7 @@ from payload.config import Config
 from payload.mavlink import messages as mm
 from payload.mavlink.announce import Announcer
 from payload.mavlink.telemetry import Telemetry
-from payload.service.targeting import Target, intrinsics_for, solve_target
+from payload.service.targeting import Target, intrinsics_for, nadir_pixel, solve_target
 
 log = logging.getLogger("payload.service")
 
@@ -78,6 +78,7 @@ class DecisionPolicy:
             frame.image.shape,
             min_clear,
             ample_clearance_px=ample,
+            reference_px=nadir_pixel(intr, self.cfg.camera, self.telemetry, frame.t_ns, self.cfg.limits),
             frame=frame.image,
         )
         self.square_safe = bool(decision.square_safe)

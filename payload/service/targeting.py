@@ -16,6 +16,7 @@ from payload.mavlink.telemetry import Telemetry
 
 ATTITUDE_MATCH_NS = 200_000_000  # an attitude sample must lie within 200 ms of the exposure
 TELEMETRY_MAX_AGE_NS = 1_000_000_000
+NADIR_MIN_COS = 0.17  # straight down more than 80 degrees off the optical axis: no nadir pixel
 CAMERA_AXIS_M = tuple(float(c) for c in g.optical_to_mount((0.0, 0.0, 1.0)))  # the optical axis, mount FRD
 
 
@@ -110,6 +111,36 @@ def solve_target(
         return Target("tangents", "BODY_FRD", tx, ty, distance, None, ray_b), ""
     ax, ay = g.angles_from_ray(out)
     return Target("angles", "LOCAL_FRD" if local_frd else "BODY_FRD", ax, ay, distance, None, ray_b), ""
+
+
+def nadir_pixel(
+    intr: g.Intrinsics,
+    cam: CameraConfig,
+    telemetry: Telemetry,
+    capture_ns: int,
+    limits: LimitsConfig | None = None,
+) -> tuple[float, float] | None:
+    """The pixel that looked straight down at the exposure (it may lie outside the frame), or None.
+
+    It is where the vehicle is over the ground: the landing choice prefers safe ground near it, so
+    the target does not swing with the vehicle's tilt (a fixed mount) or run ahead of it (a gimbal
+    pitched forward). None without the attitude it needs or when the camera faces away from the
+    ground below."""
+    lim = limits if limits is not None else LimitsConfig()
+    att = telemetry.attitude_at(capture_ns, ATTITUDE_MATCH_NS)
+    gim = telemetry.gimbal_at(capture_ns, int(lim.gimbal_match_ms * 1e6)) if cam.use_gimbal_attitude else None
+    if gim is not None:  # a stabilised gimbal reports its roll/pitch against the horizon
+        down_m = g.local_frd_from_gimbal(gim.roll, gim.pitch, 0.0).T @ np.array([0.0, 0.0, 1.0])
+    elif att is not None and not (cam.use_gimbal_attitude and telemetry.gimbal_seen):
+        mount = np.radians([cam.mount_roll_deg, cam.mount_pitch_deg, cam.mount_yaw_deg])
+        down_b = g.local_frd_to_body((0.0, 0.0, 1.0), att.roll, att.pitch)
+        down_m = g.body_from_mount_fixed(*mount).T @ down_b
+    else:
+        return None
+    if not g.mount_to_optical(down_m)[2] > NADIR_MIN_COS:
+        return None
+    u, v = g.pixel_for_mount_ray(intr, down_m)
+    return (float(u), float(v)) if np.isfinite(u) and np.isfinite(v) else None
 
 
 def _angle_deg(a: np.ndarray | tuple[float, ...], b: np.ndarray | tuple[float, ...]) -> float:

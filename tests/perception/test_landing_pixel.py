@@ -387,3 +387,14 @@ def test_a_vehicle_following_its_target_over_open_ground_stops_instead_of_walkin
     most_open = _walk(ground, start, 121, 60, hysteresis=8.0)
     assert ample < 20.0
     assert most_open > 3 * ample + 20.0
+
+
+def test_ample_choice_is_nearest_the_reference_pixel_where_the_vehicle_is():
+    big = np.ones((41, 41), bool)
+    assert choose_landing_pixel(big, 2.0, ample=6.0, reference=(30.0, 8.0)) == choose_landing_pixel(
+        big, 2.0, ample=6.0, reference=(30.4, 7.6)
+    )
+    c = choose_landing_pixel(big, 2.0, ample=6.0, reference=(30.0, 8.0))
+    assert (c.x, c.y) == (30, 8) and c.clearance >= 6.0
+    c = choose_landing_pixel(big, 2.0, ample=6.0, reference=(60.0, -20.0))  # outside: the nearest corner
+    assert (c.x, c.y) == (35, 5)  # clearance 6 = distance to the frame's outside

@@ -42,7 +42,15 @@ class StandInPerception:
         self.calls: list[dict] = []
 
     def decide(
-        self, result, timestamp, frame_shape, min_clearance_px=None, *, ample_clearance_px=None, frame=None
+        self,
+        result,
+        timestamp,
+        frame_shape,
+        min_clearance_px=None,
+        *,
+        ample_clearance_px=None,
+        reference_px=None,
+        frame=None,
     ):
         self.calls.append(
             dict(
@@ -51,6 +59,7 @@ class StandInPerception:
                 shape=frame_shape,
                 min_clear=min_clearance_px,
                 ample=ample_clearance_px,
+                reference=reference_px,
                 frame=frame,
             )
         )

@@ -17,7 +17,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from payload.config import CameraConfig, LimitsConfig, MavlinkConfig
 from payload.mavlink.telemetry import Telemetry
-from payload.service.targeting import ATTITUDE_MATCH_NS, TELEMETRY_MAX_AGE_NS, intrinsics_for, solve_target
+from payload.service.targeting import (
+    ATTITUDE_MATCH_NS,
+    TELEMETRY_MAX_AGE_NS,
+    intrinsics_for,
+    nadir_pixel,
+    solve_target,
+)
 from tests.oracles import geometry as oracle
 
 W, H, HFOV = 320, 240, 60.0
@@ -417,3 +423,62 @@ def test_a_fixed_mount_without_vehicle_attitude_still_gives_a_body_frd_target():
     the slant range needs the levelled ray, so the distance is 0 (unknown)."""
     tgt, why = solve(PIXEL, telemetry(vehicle=None), limits=LimitsConfig())
     assert why == "" and tgt.frame == "BODY_FRD" and tgt.distance == 0.0
+
+
+# --- the nadir pixel: where the vehicle is, for the landing choice -------------------------------
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    roll=st.floats(-25, 25), pitch=st.floats(-25, 25), yaw=st.floats(-180, 180),
+    mount=st.sampled_from([(0.0, -90.0, 0.0), (10.0, -75.0, 0.0), (0.0, -80.0, 30.0)]),
+)  # fmt: skip
+def test_the_nadir_pixel_of_a_fixed_mount_looks_straight_down(roll, pitch, yaw, mount):
+    vehicle = tuple(math.radians(a) for a in (roll, pitch, yaw))
+    cam = CameraConfig(hfov_deg=HFOV, mount_roll_deg=mount[0], mount_pitch_deg=mount[1],
+                       mount_yaw_deg=mount[2], use_gimbal_attitude=False)  # fmt: skip
+    px = nadir_pixel(intrinsics_for(cam, W, H), cam, telemetry(vehicle=vehicle), CAPTURE)
+    assert px is not None
+    r_b = oracle.body_from_fixed_mount(
+        oracle.mount_ray(*px, FX, FX, CX, CY), tuple(math.radians(a) for a in mount)
+    )
+    r_n = oracle.attitude(*vehicle).apply(r_b)
+    assert r_n / np.linalg.norm(r_n) == pytest.approx([0.0, 0.0, 1.0], abs=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    g_roll=st.floats(-20, 20), g_pitch=st.floats(-90, -50), g_yaw=st.floats(-180, 180),
+    v_yaw=st.floats(-180, 180), earth=st.booleans(),
+)  # fmt: skip
+def test_the_nadir_pixel_of_a_stabilised_gimbal_looks_straight_down(g_roll, g_pitch, g_yaw, v_yaw, earth):
+    gimbal = tuple(math.radians(a) for a in (g_roll, g_pitch, g_yaw))
+    vehicle = (0.05, -0.1, math.radians(v_yaw))
+    cam = CameraConfig(hfov_deg=HFOV)
+    px = nadir_pixel(
+        intrinsics_for(cam, W, H), cam, telemetry(vehicle=vehicle, gimbal=gimbal, earth=earth), CAPTURE
+    )
+    assert px is not None
+    r_n = oracle.earth_ray(oracle.mount_ray(*px, FX, FX, CX, CY), gimbal, vehicle[2], earth)
+    # 1e-6: the quaternion -> Euler angles read back from the message lose digits at pitch -90 (lock)
+    assert r_n / np.linalg.norm(r_n) == pytest.approx([0.0, 0.0, 1.0], abs=1e-6)
+
+
+def test_a_level_vehicle_with_a_downward_camera_has_its_nadir_at_the_principal_point():
+    cam = CameraConfig(hfov_deg=HFOV, use_gimbal_attitude=False)
+    px = nadir_pixel(intrinsics_for(cam, W, H), cam, telemetry(vehicle=(0.0, 0.0, 1.0)), CAPTURE)
+    assert px == pytest.approx((CX, CY), abs=1e-9)
+
+
+def test_no_nadir_pixel_without_attitude_or_when_the_camera_faces_away_from_the_ground():
+    cam = CameraConfig(hfov_deg=HFOV, use_gimbal_attitude=False)
+    intr = intrinsics_for(cam, W, H)
+    assert nadir_pixel(intr, cam, telemetry(vehicle=None), CAPTURE) is None
+    assert (
+        nadir_pixel(intr, cam, telemetry(vehicle=VEHICLE, rx=CAPTURE - 2 * ATTITUDE_MATCH_NS), CAPTURE)
+        is None
+    )
+    ahead = CameraConfig(
+        hfov_deg=HFOV, mount_pitch_deg=0.0, use_gimbal_attitude=False
+    )  # looks at the horizon
+    assert nadir_pixel(intr, ahead, telemetry(vehicle=(0.0, 0.0, 0.0)), CAPTURE) is None
