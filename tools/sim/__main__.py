@@ -1,5 +1,5 @@
-"""`python -m tools.sim {fly,bench,summary}`: fly real SITL autopilots over a rendered scene with the real
-`payload run` in the loop, and land where payload says (see docs/sim.md)."""
+"""`python -m tools.sim {fly,bench,summary,view}`: fly real SITL autopilots over a rendered scene with
+the real `payload run` in the loop, and land where payload says (see docs/sim.md)."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ VERBS = {
     "fly": "fly one scenario (payload run, and with --control the control run)",
     "bench": "many seeds, payload and control runs, aggregate report",
     "summary": "one aggregate (JSON or a markdown table) over several reports",
+    "view": "what payload sees and decides at one pose over a scene (no SITL)",
 }
 
 
