@@ -47,10 +47,8 @@ class PerceptionConfig:
     min_clearance_px: float = 8.0  # minimum distance of the landing pixel to any unsafe pixel
     min_clearance_m: float = 0.0  # > 0: derive the pixel clearance from altitude and intrinsics
     hysteresis_px: float = 16.0  # keep the previous landing pixel unless a better one is this much better
-    ample_clearance_px: float = (
-        64.0  # this much clearance is enough: the pixel nearest the centre with it wins
-    )
-    ample_clearance_m: float = 0.0  # > 0: the ample clearance from altitude and intrinsics (when known)
+    ample_clearance_px: float = 128.0  # clearance that is enough: the nearest pixel with it wins (0: off)
+    ample_clearance_m: float = 3.0  # > 0: the same in metres, used whenever the height is known
 
 
 @dataclass

@@ -49,7 +49,10 @@ def test_real_numpy_backend_end_to_end(fc):
     from tests.oracles import geometry as oracle
 
     cam = SwitchableSource(fps=5)
-    cfg = make_config(fc.port, mavlink__max_target_age_ms=5000, model__watchdog_s=10)
+    # ample clearance off: the service measures it in metres from the fake's height, the offline
+    # oracle has none (the ample rule has its own tests: test_landing_pixel, test_decision_policy)
+    cfg = make_config(fc.port, mavlink__max_target_age_ms=5000, model__watchdog_s=10,
+                      perception__ample_clearance_m=0.0, perception__ample_clearance_px=0.0)  # fmt: skip
     expected = _offline_decision(cfg, scene())
     assert expected.square_safe and expected.landing_px is not None  # what this fixture makes of the scene
     with running(cfg, source=cam, recipes=[BackendSpec(str(FIXTURE), "numpy")],

@@ -3,6 +3,7 @@ the command line's errors."""
 
 from __future__ import annotations
 
+import signal
 import socket
 import subprocess
 import sys
@@ -87,6 +88,28 @@ def test_stop_ends_the_whole_process_group(tmp_path):
     while _alive(grandchild) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not _alive(grandchild)
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP"])
+def test_a_terminated_harness_stops_its_children(tmp_path, sig):
+    """SIGTERM (a job manager, a CI timeout) or SIGHUP (a closed terminal) to the harness: the
+    processes it spawned (SITL, payload run) stop with it instead of running on."""
+    script = (
+        "import sys, time; from pathlib import Path; from tools.sim import procs; "
+        "from tools.sim.__main__ import stop_on_terminate; stop_on_terminate(); "
+        "c = procs.spawn([sys.executable, '-c', 'import time; time.sleep(60)'], "
+        f"cwd=Path({str(tmp_path)!r}), log_path=Path({str(tmp_path / 'child.log')!r})); "
+        "print(c.pid, flush=True); time.sleep(60)"
+    )
+    harness = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    child = int(harness.stdout.readline())
+    assert _alive(child)
+    harness.send_signal(getattr(signal, sig))
+    assert harness.wait(10) == 128 + getattr(signal, sig)
+    deadline = time.monotonic() + 5
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(child)
 
 
 def _alive(pid: int) -> bool:

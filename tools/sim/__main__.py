@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 
 from payload.verbs import add_verbs
@@ -28,9 +29,22 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     return parser
 
 
+def stop_on_terminate() -> None:
+    """SIGTERM and SIGHUP end the harness like Ctrl-C does (SystemExit through every `finally`, then
+    atexit), so SITL and `payload run` are stopped with it: the default action would kill only the
+    harness and leave them running (a job manager, a CI timeout or a closed terminal sends these)."""
+
+    def _exit(signum: int, _frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _exit)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run `python -m tools.sim ARGV`: 0 all flown, 1 a flight failed, 2 with one line on bad input."""
     argv = sys.argv[1:] if argv is None else argv
+    stop_on_terminate()
     args = build_parser(argv).parse_args(argv)
     logging.basicConfig(
         level=logging.INFO if getattr(args, "verbose", False) else logging.WARNING,
