@@ -11,7 +11,11 @@ it, take the pixel nearest the `reference` pixel (where the vehicle is: the pixe
 down; the image centre when not given) among those with at least that much: any such site is as
 good as any other, and the nearest one moves the vehicle least, so the vehicle settles over it
 (choosing the most open spot of every new view instead keeps a moving vehicle chasing a spot that
-moves with the view). Otherwise (nothing has the ample
+moves with the view). Two levels, so that it does settle: the reference pixel itself is kept when it
+has the ample clearance (the vehicle is there), and otherwise the target is the nearest pixel with
+`AMPLE_MARGIN` times as much (a point on the edge of the ample ground would drop out of it with the
+next view's small changes, and the vehicle would creep after it); only when none has that much, the
+nearest with the ample clearance. Otherwise (nothing has the ample
 clearance, or none is given): with a previous choice whose exact clearance is still >= the minimum
 and >= best - hysteresis, keep it (the target does not jump between similar sites); else take, among
 pixels within `TIE_PX` of `best`, the one nearest the image centre. None when no pixel has the
@@ -28,6 +32,7 @@ import numpy as np
 
 TIE_PX = 0.5  # clearances this close to the best count as equal: tie-break toward the centre
 AMPLE_CANDIDATES = 32  # nearest-to-centre candidates checked exactly before falling back
+AMPLE_MARGIN = 1.25  # a target to move to has this times the ample clearance (see the module doc)
 
 
 @dataclass(frozen=True)
@@ -116,19 +121,36 @@ def choose_landing_pixel(
 def _nearest_ample(
     safe: np.ndarray, dist: np.ndarray, ample: float, reference: tuple[float, float] | None
 ) -> LandingChoice | None:
-    """The pixel nearest `reference` (default: the centre) whose exact clearance is >= `ample`, or None."""
-    ys, xs = np.nonzero(dist >= ample)
-    if ys.size == 0:
-        return None
+    """The reference pixel (default: the centre) when its exact clearance is >= `ample`, else the
+    nearest pixel with `AMPLE_MARGIN` * `ample`, else the nearest with `ample`; None when none has it."""
     h, w = safe.shape
     rx, ry = reference if reference is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
+    x, y = round(rx), round(ry)
+    if 0 <= x < w and 0 <= y < h and safe[y, x]:
+        c = exact_clearance(safe, x, y, float(dist[y, x]))
+        if c >= ample:
+            return LandingChoice(x, y, c)
+    for need in (ample * AMPLE_MARGIN, ample):
+        choice = _nearest_with(safe, dist, need, rx, ry)
+        if choice is not None:
+            return choice
+    return None
+
+
+def _nearest_with(
+    safe: np.ndarray, dist: np.ndarray, need: float, rx: float, ry: float
+) -> LandingChoice | None:
+    """The pixel nearest (rx, ry) whose exact clearance is >= `need`, or None."""
+    ys, xs = np.nonzero(dist >= need)
+    if ys.size == 0:
+        return None
     d2 = (xs - rx) ** 2 + (ys - ry) ** 2
     k = min(AMPLE_CANDIDATES, d2.size)
     nearest = np.argpartition(d2, k - 1)[:k] if k < d2.size else np.arange(d2.size)
     for i in nearest[np.argsort(d2[nearest], kind="stable")]:  # chamfer can overrate: check exactly
         x, y = int(xs[i]), int(ys[i])
         c = exact_clearance(safe, x, y, float(dist[y, x]))
-        if c >= ample:
+        if c >= need:
             return LandingChoice(x, y, c)
     return None
 

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from payload.perception.landing import (
+    AMPLE_MARGIN,
     choose_landing_pixel,
     clearance_map,
     clearance_px_from_metres,
@@ -312,24 +313,30 @@ def test_a_previous_choice_that_became_unsafe_is_never_kept():
 
 
 # --- ample clearance: the nearest pixel with enough room ------------------------------------------
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(st.one_of(masks, structured_masks()), st.floats(0, 6), st.floats(0.5, 8))
 def test_ample_choice_is_the_nearest_to_the_centre_with_that_much_room(safe, min_clear, ample):
-    """Oracle (brute-force Euclidean transform): when some pixel has clearance >= max(ample, minimum),
-    the choice has it too and no pixel with it is nearer the centre; otherwise the rule without
-    `ample` applies."""
+    """Oracle (brute-force Euclidean transform), need = max(ample, minimum): the centre itself when it
+    has `need`; else the nearest pixel with AMPLE_MARGIN * need; else the nearest with `need`; else
+    the rule without `ample`."""
     exact = brute_clearance(safe)
     need = max(ample, min_clear)
     got = choose_landing_pixel(safe, min_clear, ample=ample)
     h, w = safe.shape
-    d2 = (np.mgrid[0:h, 0:w][1] - (w - 1) / 2) ** 2 + (np.mgrid[0:h, 0:w][0] - (h - 1) / 2) ** 2
-    roomy = exact >= need
-    if roomy.any():
-        assert got is not None and exact[got.y, got.x] >= need
-        assert got.clearance == pytest.approx(exact[got.y, got.x], abs=1e-9)
-        assert d2[got.y, got.x] <= d2[roomy].min() + 1e-9 or _chamfer_missed(safe, roomy, need)
-    else:
-        assert got == choose_landing_pixel(safe, min_clear)
+    yy, xx = np.mgrid[0:h, 0:w]
+    d2 = (xx - (w - 1) / 2) ** 2 + (yy - (h - 1) / 2) ** 2
+    cy, cx = round((h - 1) / 2), round((w - 1) / 2)
+    if exact[cy, cx] >= need:
+        assert (got.x, got.y) == (cx, cy)
+        return
+    for level in (need * AMPLE_MARGIN, need):
+        roomy = exact >= level
+        if roomy.any():
+            assert got is not None and exact[got.y, got.x] >= level
+            assert got.clearance == pytest.approx(exact[got.y, got.x], abs=1e-9)
+            assert d2[got.y, got.x] <= d2[roomy].min() + 1e-9 or _chamfer_missed(safe, roomy, level)
+            return
+    assert got == choose_landing_pixel(safe, min_clear)
 
 
 def _chamfer_missed(safe: np.ndarray, roomy: np.ndarray, need: float) -> bool:
@@ -337,6 +344,17 @@ def _chamfer_missed(safe: np.ndarray, roomy: np.ndarray, need: float) -> bool:
     percent of Euclidean): those it rates below `need` are not candidates. True when that explains
     a nearer roomy pixel being passed over."""
     return bool((roomy & (clearance_map(safe) < need)).any())
+
+
+def test_the_vehicle_stays_where_it_has_ample_room_and_moves_deeper_in_when_it_has_not():
+    """Two levels: the reference pixel itself with the ample clearance is kept (no creeping along an
+    edge); from a pixel without it the target is one with AMPLE_MARGIN times as much."""
+    safe = np.ones((41, 81), bool)
+    safe[:, :30] = False
+    stay = choose_landing_pixel(safe, 2.0, ample=6.0, reference=(36.0, 20.0))  # clearance 7 >= 6
+    assert (stay.x, stay.y) == (36, 20)
+    move = choose_landing_pixel(safe, 2.0, ample=6.0, reference=(33.0, 20.0))  # clearance 4 < 6
+    assert (move.x, move.y) == (37, 20) and move.clearance == 8.0  # x - 29 >= 7.5
 
 
 def test_ample_room_everywhere_gives_the_centre_and_ignores_a_previous_choice():
@@ -351,8 +369,8 @@ def test_ample_prefers_a_near_site_with_enough_room_to_the_most_open_one():
     safe[:, 60:] = False  # the right field ends 20 px to the right of the centre
     near = choose_landing_pixel(safe, 2.0, ample=6.0)
     most_open = choose_landing_pixel(safe, 2.0)
-    assert near.x >= 40 and near.clearance >= 6.0  # right of the hedge, as close to the centre as fits
-    assert abs(near.x - 40) <= 6
+    # right of the hedge, as close to the centre as AMPLE_MARGIN * 6 = 7.5 px of room allows (x - 39 >= 7.5)
+    assert (near.x, near.y, near.clearance) == (47, 20, 8.0)
     assert most_open.x < 36  # without `ample`: the more open field beyond the hedge
     assert choose_landing_pixel(safe, 2.0, ample=30.0) == most_open  # nothing that roomy: old rule
 
@@ -397,4 +415,4 @@ def test_ample_choice_is_nearest_the_reference_pixel_where_the_vehicle_is():
     c = choose_landing_pixel(big, 2.0, ample=6.0, reference=(30.0, 8.0))
     assert (c.x, c.y) == (30, 8) and c.clearance >= 6.0
     c = choose_landing_pixel(big, 2.0, ample=6.0, reference=(60.0, -20.0))  # outside: the nearest corner
-    assert (c.x, c.y) == (35, 5)  # clearance 6 = distance to the frame's outside
+    assert (c.x, c.y) == (33, 7)  # clearance 8 >= 7.5 (AMPLE_MARGIN * 6): distance to the outside
