@@ -14,13 +14,13 @@ import json
 
 import pytest
 
-# Measured with the real-imagery model re-converted with trimmed calibration (issue 9, sha256
-# ad268b39...) at its metadata's θs 0.7, chosen on the real validation set for the fewest unsafe
-# sites called safe: 87 of 100 frames agree, 30 of the 43 truly safe frames judged safe, 0 unsafe
-# frames judged safe (at θs 0.4: 0.98 / 41 of 43 / 0; at 0.5: 0.96). The higher θs costs safe frames,
-# never safety; the bound sits just under the measured agreement.
-MIN_AGREEMENT = 0.85  # fraction of frames whose square verdict equals the truth
-MIN_SAFE_FRAMES = 25  # truly safe frames judged safe: the sample must show landable ground (measured 30)
+# Measured with the river-trained real-imagery model (issue 9, round 4, sha256 45cf6807...) at its
+# metadata's θs 0.7, chosen on the real validation set for no unsafe site called safe with any
+# post-processing: 94 of 100 frames agree, 37 of the 43 truly safe frames judged safe, 0 unsafe
+# frames judged safe (at θs 0.5: 96 / 40 / 1; 0.6: 95 / 38 / 0; 0.8: 92 / 35 / 0). The previous
+# model (ad268b39...) gave 87 / 30 / 0 at θs 0.7. The bounds sit just under the measured values.
+MIN_AGREEMENT = 0.9  # fraction of frames whose square verdict equals the truth
+MIN_SAFE_FRAMES = 33  # truly safe frames judged safe: the sample must show landable ground (measured 37)
 MAX_FALSE_SAFE = 0  # frames judged safe whose square is truly unsafe (measured: 0)
 
 
