@@ -15,11 +15,13 @@ moves with the view). Two levels, so that it does settle: the reference pixel it
 has the ample clearance (the vehicle is there), and otherwise the target is the nearest pixel with
 `AMPLE_MARGIN` times as much (a point on the edge of the ample ground would drop out of it with the
 next view's small changes, and the vehicle would creep after it); only when none has that much, the
-nearest with the ample clearance. Otherwise (nothing has the ample
-clearance, or none is given): with a previous choice whose exact clearance is still >= the minimum
-and >= best - hysteresis, keep it (the target does not jump between similar sites); else take, among
-pixels within `TIE_PX` of `best`, the one nearest the image centre. None when no pixel has the
-minimum clearance (nothing safe is never a target).
+nearest with the ample clearance. The ample clearance is capped at `AMPLE_VIEW_SHARE` of half the
+view's short side (never below the minimum): low over the ground a clearance in metres can exceed
+anything the view holds, and the rule would fall back to the most open spot, and walk. Otherwise
+(nothing has the ample clearance, or none is given): with a previous choice whose exact clearance is
+still >= the minimum and >= best - hysteresis, keep it (the target does not jump between similar
+sites); else take, among pixels within `TIE_PX` of `best`, the one nearest the image centre. None
+when no pixel has the minimum clearance (nothing safe is never a target).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import numpy as np
 TIE_PX = 0.5  # clearances this close to the best count as equal: tie-break toward the centre
 AMPLE_CANDIDATES = 32  # nearest-to-centre candidates checked exactly before falling back
 AMPLE_MARGIN = 1.25  # a target to move to has this times the ample clearance (see the module doc)
+AMPLE_VIEW_SHARE = 0.75  # the ample clearance is at most this share of the view's half short side
 
 
 @dataclass(frozen=True)
@@ -99,6 +102,7 @@ def choose_landing_pixel(
     best = float(dist.max())
     h, w = safe.shape
     if ample > 0:
+        ample = min(ample, AMPLE_VIEW_SHARE * min(h, w) / 2.0)  # what the view can hold
         choice = _nearest_ample(safe, dist, max(ample, min_clearance), reference)
         if choice is not None:
             return choice

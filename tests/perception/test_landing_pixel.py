@@ -10,6 +10,7 @@ from hypothesis.extra.numpy import arrays
 
 from payload.perception.landing import (
     AMPLE_MARGIN,
+    AMPLE_VIEW_SHARE,
     choose_landing_pixel,
     clearance_map,
     clearance_px_from_metres,
@@ -316,13 +317,14 @@ def test_a_previous_choice_that_became_unsafe_is_never_kept():
 @settings(max_examples=200, deadline=None)
 @given(st.one_of(masks, structured_masks()), st.floats(0, 6), st.floats(0.5, 8))
 def test_ample_choice_is_the_nearest_to_the_centre_with_that_much_room(safe, min_clear, ample):
-    """Oracle (brute-force Euclidean transform), need = max(ample, minimum): the centre itself when it
+    """Oracle (brute-force Euclidean transform), need = max(ample capped to AMPLE_VIEW_SHARE of half the
+    short side, minimum): the centre itself when it
     has `need`; else the nearest pixel with AMPLE_MARGIN * need; else the nearest with `need`; else
     the rule without `ample`."""
     exact = brute_clearance(safe)
-    need = max(ample, min_clear)
-    got = choose_landing_pixel(safe, min_clear, ample=ample)
     h, w = safe.shape
+    need = max(min(ample, AMPLE_VIEW_SHARE * min(h, w) / 2), min_clear)
+    got = choose_landing_pixel(safe, min_clear, ample=ample)
     yy, xx = np.mgrid[0:h, 0:w]
     d2 = (xx - (w - 1) / 2) ** 2 + (yy - (h - 1) / 2) ** 2
     cy, cx = round((h - 1) / 2), round((w - 1) / 2)
@@ -357,6 +359,18 @@ def test_the_vehicle_stays_where_it_has_ample_room_and_moves_deeper_in_when_it_h
     assert (move.x, move.y) == (37, 20) and move.clearance == 8.0  # x - 29 >= 7.5
 
 
+def test_an_ample_clearance_larger_than_the_view_is_capped_so_the_vehicle_still_stays():
+    """Low over the ground 3 m can be more than the view holds: capped at AMPLE_VIEW_SHARE of half
+    the short side (15 px here), a reference pixel with that much is kept instead of falling back to
+    the most open spot (the centre)."""
+    big = np.ones((41, 41), bool)
+    c = choose_landing_pixel(big, 2.0, ample=100.0, reference=(25.0, 18.0))  # clearance 16 >= 15
+    assert (c.x, c.y) == (25, 18)
+    # clearance 11 < 15.375: move to the nearest with 1.25 x 15.375 = 19.2 (x, y in 19..21)
+    c = choose_landing_pixel(big, 2.0, ample=100.0, reference=(30.0, 18.0))
+    assert (c.x, c.y, c.clearance) == (21, 19, 20.0)
+
+
 def test_ample_room_everywhere_gives_the_centre_and_ignores_a_previous_choice():
     big = np.ones((41, 41), bool)  # clearance 21 at the centre
     c = choose_landing_pixel(big, 2.0, previous=(8.0, 30.0), hysteresis=100.0, ample=6.0)
@@ -372,7 +386,9 @@ def test_ample_prefers_a_near_site_with_enough_room_to_the_most_open_one():
     # right of the hedge, as close to the centre as AMPLE_MARGIN * 6 = 7.5 px of room allows (x - 39 >= 7.5)
     assert (near.x, near.y, near.clearance) == (47, 20, 8.0)
     assert most_open.x < 36  # without `ample`: the more open field beyond the hedge
-    assert choose_landing_pixel(safe, 2.0, ample=30.0) == most_open  # nothing that roomy: old rule
+    narrow = safe.copy()
+    narrow[:, :36] = False  # only the right field: 20 px wide, 10 px of room at most
+    assert choose_landing_pixel(narrow, 2.0, ample=12.0) == choose_landing_pixel(narrow, 2.0)  # old rule
 
 
 def _walk(ground: np.ndarray, start: tuple[int, int], view: int, steps: int, **rule) -> float:
