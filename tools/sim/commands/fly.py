@@ -13,7 +13,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """The `fly` options."""
     p.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--start", help="start point N,E in m from home (default: seeded random)")
+    p.add_argument(
+        "--start", help="start point N,E in m from home (default: seeded random; a negative N: --start=-12,5)"
+    )
     p.add_argument("--control", action="store_true", help="also fly the control run (no payload)")
     p.add_argument("--no-payload", action="store_true", help="fly only the control run")
     add_common_args(p)

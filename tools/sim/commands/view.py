@@ -43,7 +43,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--scene", default="procedural", help="as for fly (procedural, pad, survey:, ortho:, files)"
     )
     p.add_argument("--seed", type=int, default=0, help="scene seed and default start point (as fly)")
-    p.add_argument("--at", help="pose N,E in m from home (default: the seed's start point)")
+    p.add_argument(
+        "--at", help="pose N,E in m from home (default: the seed's start point; a negative N: --at=-12,5)"
+    )
     p.add_argument("--alt", type=float, default=12.0, help="height above the ground, m")
     p.add_argument("--model", type=Path, help="model .tflite (default: the shipped model)")
     p.add_argument("--backend", default="auto", help="payload model.backend")
