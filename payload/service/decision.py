@@ -59,19 +59,10 @@ class DecisionPolicy:
     def decide(self, frame: Any, result: Any, perception: Any, now_ns: int) -> Outgoing | None:
         """The target for one processed frame (`frame.image`, `frame.t_ns`), or None with a reason."""
         intr = self.intrinsics_for(frame.image.shape)
-        min_clear = None
         m = self.cfg.perception.min_clearance_m
         height = self.telemetry.height_m(now_ns, HEIGHT_MAX_AGE_NS)
-        if m > 0 and height is not None:
-            from payload.perception.landing import clearance_px_from_metres
-
-            min_clear = clearance_px_from_metres(m, height, intr.fx)
-        ample = None
-        ample_m = self.cfg.perception.ample_clearance_m
-        if ample_m > 0 and height is not None:  # without a height: the configured pixels
-            from payload.perception.landing import clearance_px_from_metres
-
-            ample = clearance_px_from_metres(ample_m, height, intr.fx)
+        min_clear = _pixels(m, height, intr.fx)
+        ample = _pixels(self.cfg.perception.ample_clearance_m, height, intr.fx)  # None: configured px
         decision = perception.decide(
             result,
             frame.t_ns / 1e9,
@@ -129,3 +120,12 @@ class DecisionPolicy:
             pass  # warm-up is not worth a WARNING; a rejected frame is announced by its own key
         else:
             self.announcer.update("site", f"blocked:{reason}", mm.SEVERITY["warning"], f"no target: {reason}")
+
+
+def _pixels(metres: float, height: float | None, fx: float) -> float | None:
+    """A clearance configured in metres as source pixels at `height`; None when off (<= 0) or no height."""
+    if metres <= 0 or height is None:
+        return None
+    from payload.perception.landing import clearance_px_from_metres
+
+    return clearance_px_from_metres(metres, height, fx)
