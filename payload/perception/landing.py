@@ -34,6 +34,9 @@ import numpy as np
 
 TIE_PX = 0.5  # clearances this close to the best count as equal: tie-break toward the centre
 AMPLE_CANDIDATES = 32  # nearest-to-centre candidates checked exactly before falling back
+# The 5x5 chamfer transform never rates a pixel below this share of its Euclidean clearance: each of
+# its steps costs at least 0.982 of its length (OpenCV's a = 1, b = 1.4, c = 2.1969; 2.1969 / sqrt 5).
+CHAMFER_FLOOR = 0.98
 AMPLE_MARGIN = 1.25  # a target to move to has this times the ample clearance (see the module doc)
 AMPLE_VIEW_SHARE = 0.75  # the ample clearance is at most this share of the view's half short side
 
@@ -144,27 +147,46 @@ def _nearest_ample(
 def _nearest_with(
     safe: np.ndarray, dist: np.ndarray, need: float, rx: float, ry: float
 ) -> LandingChoice | None:
-    """The pixel nearest (rx, ry) whose exact clearance is >= `need`, or None."""
-    ys, xs = np.nonzero(dist >= need)
+    """The pixel nearest (rx, ry) whose exact clearance is >= `need`, or None.
+
+    Candidates are the pixels the chamfer map rates >= `CHAMFER_FLOOR` * `need` (so none with enough
+    room is left out), nearest first, each checked exactly; when the nearest `AMPLE_CANDIDATES` all
+    fall short, the exact transform decides.
+    """
+    ys, xs = np.nonzero(dist >= need * CHAMFER_FLOOR)
     if ys.size == 0:
         return None
     d2 = (xs - rx) ** 2 + (ys - ry) ** 2
     k = min(AMPLE_CANDIDATES, d2.size)
     nearest = np.argpartition(d2, k - 1)[:k] if k < d2.size else np.arange(d2.size)
-    for i in nearest[np.argsort(d2[nearest], kind="stable")]:  # chamfer can overrate: check exactly
+    for i in nearest[np.argsort(d2[nearest], kind="stable")]:
         x, y = int(xs[i]), int(ys[i])
         c = exact_clearance(safe, x, y, float(dist[y, x]))
+        if c >= need:
+            return LandingChoice(x, y, c)
+    if k == d2.size:
+        return None  # every candidate was checked exactly
+    precise = _precise_map(safe)
+    ys, xs = np.nonzero(precise >= need - 1e-3)  # float32 vs exact: recheck below
+    for i in np.argsort((xs - rx) ** 2 + (ys - ry) ** 2, kind="stable"):
+        x, y = int(xs[i]), int(ys[i])
+        c = exact_clearance(safe, x, y, float(precise[y, x]))
         if c >= need:
             return LandingChoice(x, y, c)
     return None
 
 
-def _fallback_exact(safe: np.ndarray, min_clearance: float) -> LandingChoice | None:
-    """Rare path: the chamfer estimate overrated every top candidate; use the exact transform."""
+def _precise_map(safe: np.ndarray) -> np.ndarray:
+    """Euclidean clearance (float32) of every pixel, the outside of the frame counting as unsafe."""
     padded = cv2.copyMakeBorder(
         np.ascontiguousarray(safe).view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0
     )
-    dist = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+    return cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+
+
+def _fallback_exact(safe: np.ndarray, min_clearance: float) -> LandingChoice | None:
+    """Rare path: the chamfer estimate overrated every top candidate; use the exact transform."""
+    dist = _precise_map(safe)
     best = float(dist.max())
     if best < min_clearance or best <= 0:
         return None

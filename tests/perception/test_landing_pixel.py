@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from payload.perception.landing import (
     AMPLE_MARGIN,
     AMPLE_VIEW_SHARE,
+    CHAMFER_FLOOR,
     choose_landing_pixel,
     clearance_map,
     clearance_px_from_metres,
@@ -66,6 +67,7 @@ def test_exact_clearance_matches_brute_force(safe):
     for y, x in zip(*np.nonzero(safe), strict=True):
         assert exact_clearance(safe, int(x), int(y), float(approx[y, x]) * 0.5) == pytest.approx(truth[y, x])
     assert np.allclose(approx, truth, rtol=0.03, atol=0.05)  # the chamfer map is close
+    assert (approx >= truth * CHAMFER_FLOOR - 1e-5).all()  # never below the floor the ample rule relies on
 
 
 def test_nothing_safe_gives_none():
@@ -314,8 +316,18 @@ def test_a_previous_choice_that_became_unsafe_is_never_kept():
 
 
 # --- ample clearance: the nearest pixel with enough room ------------------------------------------
+def _slit_mask() -> np.ndarray:
+    """CI found it: the pixels with room 4.4375 have exactly sqrt(20) = 4.47, which the chamfer map
+    rates 2 * 2.1969 = 4.39; they were not candidates, and the rule fell back to the most open spot."""
+    safe = np.ones((13, 12), bool)
+    safe[0, 0] = False
+    safe[:7, 8] = False
+    return safe
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.one_of(masks, structured_masks()), st.floats(0, 6), st.floats(0.5, 8))
+@example(_slit_mask(), 0.0, 4.4375)
 def test_ample_choice_is_the_nearest_to_the_centre_with_that_much_room(safe, min_clear, ample):
     """Oracle (brute-force Euclidean transform), need = max(ample capped to AMPLE_VIEW_SHARE of half the
     short side, minimum): the centre itself when it
@@ -336,16 +348,9 @@ def test_ample_choice_is_the_nearest_to_the_centre_with_that_much_room(safe, min
         if roomy.any():
             assert got is not None and exact[got.y, got.x] >= level
             assert got.clearance == pytest.approx(exact[got.y, got.x], abs=1e-9)
-            assert d2[got.y, got.x] <= d2[roomy].min() + 1e-9 or _chamfer_missed(safe, roomy, level)
+            assert d2[got.y, got.x] <= d2[roomy].min() + 1e-9
             return
     assert got == choose_landing_pixel(safe, min_clear)
-
-
-def _chamfer_missed(safe: np.ndarray, roomy: np.ndarray, need: float) -> bool:
-    """The chamfer transform underrates some pixels with exactly enough room (it is within a few
-    percent of Euclidean): those it rates below `need` are not candidates. True when that explains
-    a nearer roomy pixel being passed over."""
-    return bool((roomy & (clearance_map(safe) < need)).any())
 
 
 def test_the_vehicle_stays_where_it_has_ample_room_and_moves_deeper_in_when_it_has_not():
