@@ -131,3 +131,19 @@ def test_videos_with_an_empty_or_foreign_sites_file_is_one_line(tmp_path: Path, 
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "lists no sites" in err and str(sites) in err, err
     assert not (tmp_path / "v").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--dry", "1.5"], "--dry must be a chance between 0 and 1"),
+        (["--yards", "-1"], "--yards must be 0 or more"),
+        (["--rivers", "-2"], "--rivers must be 0 or more"),
+        (["--glints", "-0.1"], "--glints must be a share between 0 and 1"),
+    ],
+)
+def test_bad_terrain_looks_are_one_line_and_write_nothing(tmp_path: Path, capsys, args, says) -> None:
+    assert main(["build", "--out", str(tmp_path / "o"), "--count", "2", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and says in err, err
+    assert not (tmp_path / "o").exists()

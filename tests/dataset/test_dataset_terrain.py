@@ -93,3 +93,49 @@ def test_rivers_do_not_change_the_label_rules(world: LabelledScene) -> None:
     mat, safe = wet.material, wet.safety > 0.5
     grass = mat == MATERIAL_IDS["grass"]
     assert safe[grass].mean() > 0.6
+
+
+def test_no_dry_ground_and_no_yards_leave_the_world_as_it_was() -> None:
+    """`dry=0` and `yards=0` (the defaults) draw nothing: every earlier seed's world is unchanged."""
+    small = TerrainOptions(size_m=40.0, spacing_m=0.5)
+    a = generate_terrain(4, small)
+    b = generate_terrain(4, TerrainOptions(size_m=40.0, spacing_m=0.5, dry=0.0, yards=0))
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    np.testing.assert_array_equal(a.colors, b.colors)
+    assert not np.isin(a.material, [MATERIAL_IDS["concrete"], MATERIAL_IDS["vehicle"]]).any()
+
+
+def test_dry_ground_changes_only_the_colour_of_grass_and_dirt() -> None:
+    """Dry or bare ground is a look: same heights and materials, paler grass (less green than red
+    or blue would make it), everything that is not grass or dirt coloured as before."""
+    opts = TerrainOptions(size_m=64.0, spacing_m=0.25)
+    wet = generate_terrain(6, opts)
+    dry = generate_terrain(6, TerrainOptions(size_m=64.0, spacing_m=0.25, dry=1.0))
+    np.testing.assert_array_equal(wet.vertices, dry.vertices)
+    np.testing.assert_array_equal(wet.material, dry.material)
+    ground = np.isin(dry.material, [MATERIAL_IDS["grass"], MATERIAL_IDS["dirt"]])
+    np.testing.assert_array_equal(wet.colors[~ground], dry.colors[~ground])
+    grass = dry.material == MATERIAL_IDS["grass"]
+    g_wet, g_dry = wet.colors[grass].mean(axis=0), dry.colors[grass].mean(axis=0)
+    assert g_wet[1] > g_wet[0] and g_dry[0] >= g_dry[1] - 0.01  # green grass, straw or bare when dry
+    assert dry.colors[grass].mean() > wet.colors[grass].mean()  # and paler
+    # its tracks vary the ground's brightness along lines: more spread than the wet world's patches
+    assert dry.colors[grass].mean(axis=1).std() > 0.5 * wet.colors[grass].mean(axis=1).std()
+
+
+def test_a_yard_is_level_concrete_labelled_safe_with_parked_vehicles_unsafe() -> None:
+    """The slab is flat (so geometry calls it safe, joints and stains are only its look) and its
+    vehicles stand on it (so geometry calls them and a margin around them unsafe)."""
+    opts = TerrainOptions(size_m=128.0, spacing_m=0.25, yards=2)
+    mesh = procedural_scene(11, opts, LabelOptions(), FeatureOptions()).mesh
+    n = round(128 / 0.25) + 1
+    mat, safe = mesh.material, mesh.safety > 0.5
+    slab = (mat == MATERIAL_IDS["concrete"])[: n * n].reshape(n, n)
+    assert slab.sum() * 0.25**2 > 14.0 * 14.0  # at least one yard fits
+    z = mesh.vertices[: n * n, 2].reshape(n, n)
+    both = slab[:, 1:] & slab[:, :-1]
+    assert np.degrees(np.arctan(np.abs(np.diff(z, axis=1))[both].max() / 0.25)) < 2.0
+    assert safe[: n * n][slab.ravel()].mean() > 0.4  # vehicles and the slab's rim take the rest
+    vehicle = mat == MATERIAL_IDS["vehicle"]
+    assert vehicle.sum() >= 8 and not safe[vehicle].any()
+    assert not mesh.override[mat == MATERIAL_IDS["concrete"]].any()  # unsafe only by geometry

@@ -3,7 +3,9 @@
 Flat grass and dirt, a road and a runway with white markings, a raised pad with a sloped gravel edge
 (the slope looks exactly like the level top), rough lava with cracks, rock mounds, bushes and a row of
 tall vegetation, people, a football goal and posts, and a pond (flat: geometry calls it safe, so it
-carries the manual unsafe override). Safety is NOT assigned here: labels come from geometry
+carries the manual unsafe override). Optional looks, each from its own random stream so that worlds
+without them are unchanged: wide rivers, dry or bare ground with vehicle tracks, concrete yards with
+joints, stains and parked vehicles. Safety is NOT assigned here: labels come from geometry
 (features.py, labels.py), so appearance correlates with safety only as much as the geometry makes it.
 """
 
@@ -32,6 +34,8 @@ MATERIALS: dict[str, tuple[tuple[float, float, float], float, float]] = {
     "post": ((0.88, 0.88, 0.88), 0.03, 0.03),
     "moss": ((0.36, 0.40, 0.22), 0.25, 0.35),
     "river": ((0.30, 0.28, 0.20), 0.10, 0.10),
+    "concrete": ((0.55, 0.54, 0.50), 0.12, 0.12),
+    "vehicle": ((0.60, 0.60, 0.62), 0.40, 0.08),
 }
 WATER_MATERIALS = ("water", "river")
 # river water as real ones look from above (linear RGB): silty brown, green, grey-blue, dark, pale
@@ -41,6 +45,22 @@ RIVER_COLORS = (
     (0.24, 0.29, 0.33),
     (0.09, 0.11, 0.12),
     (0.45, 0.44, 0.38),
+)
+# dry or bare ground as it looks from above (linear RGB): straw, pale bare soil, grey-beige, ochre
+DRY_COLORS = (
+    (0.55, 0.49, 0.33),
+    (0.52, 0.50, 0.46),
+    (0.47, 0.44, 0.38),
+    (0.58, 0.45, 0.30),
+)
+# parked vehicles: (length, width, height) m and paint colours (white, silver, dark, red, blue)
+VEHICLE_SIZES = ((4.5, 1.8, 1.5), (5.5, 2.0, 2.2), (6.1, 2.4, 2.6), (12.0, 2.5, 3.2))
+VEHICLE_COLORS = (
+    (0.85, 0.85, 0.85),
+    (0.55, 0.56, 0.58),
+    (0.10, 0.10, 0.11),
+    (0.55, 0.08, 0.06),
+    (0.10, 0.20, 0.45),
 )
 MATERIAL_IDS = {name: i for i, name in enumerate(MATERIALS)}
 TEXTURE_AMPLITUDE = np.array([m[2] for m in MATERIALS.values()], dtype=np.float32)
@@ -53,6 +73,8 @@ class TerrainOptions:
     size_m: float = 128.0  # side of the square world
     spacing_m: float = 0.125  # height-field grid spacing
     rivers: int = 0  # wide rivers across the world (0: the worlds every earlier seed gave)
+    dry: float = 0.0  # chance that the world's grass and dirt are dry or bare, with tracks (0: never)
+    yards: int = 0  # concrete yards (flat slabs with joints, stains, parked vehicles) per world
 
 
 def value_noise(rng: np.random.Generator, n: int, cells: int) -> np.ndarray:
@@ -262,6 +284,73 @@ def _river(w: _World, rng: np.random.Generator) -> None:
     w.strips.append((p0, angle, half + bank_w + 12.0))
 
 
+def _dry_ground(w: _World, rng: np.random.Generator) -> None:
+    """Dry or bare ground: grass and dirt take one of `DRY_COLORS` (patchy), crossed by vehicle tracks
+    (pairs of lighter or darker lines; appearance only, the ground stays as flat as it was)."""
+    ground = (w.mat == MATERIAL_IDS["grass"]) | (w.mat == MATERIAL_IDS["dirt"])
+    base = np.array([MATERIALS[m][0] for m in MATERIALS], dtype=np.float32)[w.mat]
+    color = np.array(DRY_COLORS[rng.integers(len(DRY_COLORS))], dtype=np.float32)
+    patch = 1.0 + 0.12 * fbm(rng, w.n, w.size, [20.0, 6.0])[..., None]
+    tint = color * patch / base
+    for _ in range(rng.integers(2, 7)):
+        p0 = (rng.uniform(0, w.size), rng.uniform(0, w.size))
+        along, across = _strip_distance(w, p0, rng.uniform(0, np.pi))
+        across = across - rng.uniform(0, 10) * np.sin(along / rng.uniform(30, 90))
+        gauge, width = rng.uniform(1.4, 2.0), rng.uniform(0.2, 0.5)
+        track = np.abs(np.abs(across) - gauge / 2) <= width / 2
+        tint[track] *= rng.choice([rng.uniform(1.2, 1.5), rng.uniform(0.7, 0.85)])
+    w.tint[ground] = tint[ground]
+
+
+def _yard(w: _World, rng: np.random.Generator, placed: list[tuple[float, float, float]]) -> None:
+    """A concrete yard: a flat slab (level enough to be safe) with joints and stains, vehicles parked
+    in a row along one side (unsafe by geometry). Placed clear of the strips and the discs in `placed`
+    (to which its own enclosing disc is added); none when nothing fits."""
+    keep_out = list(placed)
+    for _ in range(200):
+        a, b = rng.uniform(14.0, 32.0, 2)
+        cx, cy = rng.uniform(a / 2 + 3, w.size - a / 2 - 3), rng.uniform(b / 2 + 3, w.size - b / 2 - 3)
+        r = 0.5 * np.hypot(a, b)
+        if any((cx - x) ** 2 + (cy - y) ** 2 < (r + pr + 2) ** 2 for x, y, pr in keep_out):
+            continue
+        if any(_line_distance(cx, cy, p0, ang) < r + half for p0, ang, half in w.strips):
+            continue
+        break
+    else:
+        return
+    placed.append((cx, cy, r))
+    slab = (np.abs(w.x - cx) <= a / 2) & (np.abs(w.y - cy) <= b / 2)
+    design = np.column_stack([w.x[slab] - cx, w.y[slab] - cy, np.ones(int(slab.sum()))])
+    plane = np.linalg.lstsq(design, w.h[slab], rcond=None)[0]  # the ground's mean tilt, as built
+    w.h[slab] = design @ plane + 0.05
+    w.mat[slab] = MATERIAL_IDS["concrete"]
+    joint = rng.uniform(3.0, 6.0)
+    lines = (np.mod(w.x - cx, joint) < w.spacing) | (np.mod(w.y - cy, joint) < w.spacing)
+    stains = fbm(rng, w.n, w.size, [3.0, 1.0]) > rng.uniform(0.3, 0.6)
+    shade = 1.0 + 0.1 * fbm(rng, w.n, w.size, [8.0, 2.0])
+    tint = np.where(lines, rng.uniform(0.6, 0.85), 1.0) * shade
+    tint *= np.where(stains, rng.uniform(0.55, 0.85), 1.0)
+    w.tint[slab] = (tint[slab] * rng.uniform(0.8, 1.2))[:, None]
+    size = VEHICLE_SIZES[rng.integers(len(VEHICLE_SIZES))]
+    x = cx - a / 2 + 1.0
+    y = cy + (b / 2 - size[0] / 2 - 0.8) * rng.choice([-1.0, 1.0])
+    while x + size[1] < cx + a / 2 - 1.0 and rng.random() < 0.85:
+        if rng.random() < 0.8:
+            centre = np.array([x + size[1] / 2, y, w.height_at(x + size[1] / 2, y) - 0.05])
+            verts, faces = box_mesh(centre, np.array([size[1], size[0], size[2]]), rng.normal(0, 0.03))
+            paint = np.array(VEHICLE_COLORS[rng.integers(len(VEHICLE_COLORS))], dtype=np.float32)
+            w.objects.append(
+                SurfaceMesh(
+                    vertices=verts,
+                    faces=faces,
+                    colors=np.tile(paint * rng.uniform(0.9, 1.1), (len(verts), 1)),
+                    material=np.full(len(verts), MATERIAL_IDS["vehicle"]),
+                    override=np.zeros(len(verts), dtype=bool),
+                )
+            )
+        x += size[1] + rng.uniform(0.6, 1.5)
+
+
 def _goal_and_posts(w: _World, cx: float, cy: float, r: float) -> None:
     """A football goal (posts and crossbar, 7.3 x 2.4 m) and free-standing posts on grass."""
     rng = w.rng
@@ -302,15 +391,18 @@ PLACERS = {
 FEATURES = tuple(PLACERS)
 
 
-def _place_discs(w: _World, count: int) -> list[tuple[float, float, float]]:
-    """Non-overlapping feature discs away from the runway/road strips (rejection sampling)."""
+def _place_discs(
+    w: _World, count: int, keep_out: list[tuple[float, float, float]]
+) -> list[tuple[float, float, float]]:
+    """Non-overlapping feature discs away from the runway/road strips and the `keep_out` discs
+    (rejection sampling)."""
     placed: list[tuple[float, float, float]] = []
     for _ in range(2000):
         if len(placed) == count:
             break
         r = w.rng.uniform(7.0, 12.0)
         x, y = w.rng.uniform(r + 4, w.size - r - 4, 2)
-        if any((x - px) ** 2 + (y - py) ** 2 < (r + pr + 3) ** 2 for px, py, pr in placed):
+        if any((x - px) ** 2 + (y - py) ** 2 < (r + pr + 3) ** 2 for px, py, pr in placed + keep_out):
             continue
         if any(_line_distance(x, y, p0, a) < r + half for p0, a, half in w.strips):
             continue
@@ -339,10 +431,17 @@ def generate_terrain(seed: int, opts: TerrainOptions | None = None) -> SurfaceMe
         _river(w, np.random.default_rng([seed, 7919, k]))
     kinds = list(FEATURES) + list(rng.choice(FEATURES, 3))
     rng.shuffle(kinds)
-    for (x, y, r), kind in zip(_place_discs(w, len(kinds)), kinds, strict=False):
+    # yards and dry ground have their own random streams: yards=0 and dry=0 leave every world as it was
+    yards: list[tuple[float, float, float]] = []
+    for k in range(opts.yards):
+        _yard(w, np.random.default_rng([seed, 7937, k]), yards)
+    for (x, y, r), kind in zip(_place_discs(w, len(kinds), yards), kinds, strict=False):
         PLACERS[kind](w, x, y, r)
     for _ in range(rng.integers(3, 7)):
         _person(w, *rng.uniform(5, w.size - 5, 2))
+    looks = np.random.default_rng([seed, 7921])
+    if opts.dry > 0 and looks.random() < opts.dry:
+        _dry_ground(w, looks)
     return _to_mesh(w)
 
 

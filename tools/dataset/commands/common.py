@@ -89,7 +89,19 @@ def add_scene_args(p: argparse.ArgumentParser) -> None:
         "--rivers",
         type=int,
         default=0,
-        help="wide rivers (flat water, labelled unsafe) across each procedural world (default 0)",
+        help="wide rivers (flat water, labelled unsafe) across each procedural world",
+    )
+    g.add_argument(
+        "--dry",
+        type=float,
+        default=0.0,
+        help="chance, 0..1, that a procedural world's grass and dirt are dry or bare, with vehicle tracks",
+    )
+    g.add_argument(
+        "--yards",
+        type=int,
+        default=0,
+        help="concrete yards (flat slabs with joints and stains, parked vehicles) per procedural world",
     )
 
 
@@ -164,14 +176,34 @@ def options(args: argparse.Namespace) -> tuple[LabelOptions, FeatureOptions, Sur
     )
     if args.rivers < 0:
         raise ValueError(f"--rivers must be 0 or more, not {args.rivers}")
-    terrain = TerrainOptions(size_m=args.terrain_size, spacing_m=args.terrain_spacing, rivers=args.rivers)
+    if not 0.0 <= args.dry <= 1.0:
+        raise ValueError(f"--dry must be a chance between 0 and 1, not {args.dry}")
+    if args.yards < 0:
+        raise ValueError(f"--yards must be 0 or more, not {args.yards}")
+    terrain = TerrainOptions(
+        size_m=args.terrain_size,
+        spacing_m=args.terrain_spacing,
+        rivers=args.rivers,
+        dry=args.dry,
+        yards=args.yards,
+    )
     return labels, features, survey, terrain
 
 
 def scene_plan(args: argparse.Namespace, count: int, per_scene: int) -> Iterator[tuple[LabelledScene, int]]:
     """(scene, images from it) pairs adding up to `count`: surveys' chunks share the images evenly,
-    else one procedural terrain per `per_scene` images (seeds seed*1000 + k)."""
-    labels, features, survey, terrain = options(args)
+    else one procedural terrain per `per_scene` images (seeds seed*1000 + k). The options are checked
+    now (a bad one raises before anything is written), the scenes made as they are iterated."""
+    return _plan(args, count, per_scene, options(args))
+
+
+def _plan(
+    args: argparse.Namespace,
+    count: int,
+    per_scene: int,
+    opts: tuple[LabelOptions, FeatureOptions, SurveyOptions, TerrainOptions],
+) -> Iterator[tuple[LabelledScene, int]]:
+    labels, features, survey, terrain = opts
     if args.surveys:
         slices = [SurveySlices(p, survey, labels, features, args.seed) for p in args.surveys]
         total = sum(len(s) for s in slices)
