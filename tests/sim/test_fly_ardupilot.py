@@ -12,6 +12,7 @@ import pytest
 from known_model import PAD_START_NE, centred_pad_scene, fly_known_model, process_gone
 
 from tools.sim.autopilot import missing_reason
+from tools.sim.harness import ARDUPILOT_PARAMS
 
 pytestmark = pytest.mark.slow
 
@@ -38,4 +39,5 @@ def test_ardupilot_lands_on_the_only_safe_area(tmp_path):
     stream = rec["targets_descent"]
     assert stream["count"] > 50  # rates, gaps and ages are measured (bench), not asserted: machine load
     assert rec["payload_exit"] == 0
+    assert rec["autopilot_params"] == pytest.approx(ARDUPILOT_PARAMS)  # read back: ArduPilot took them
     assert all(process_gone(pid) for pid in rec["pids"])  # SITL and payload stopped

@@ -120,9 +120,7 @@ def _px4_ports(n: int) -> list[tuple[int, int]]:
     ]
 
 
-def start_px4(
-    workdir: Path, *, root: Path | None = None, extra_params: dict[str, float] | None = None
-) -> Sitl:
+def start_px4(workdir: Path, *, root: Path | None = None) -> Sitl:
     """PX4 SIH quad (sihsim_quadx), headless, logging off, from a private folder of links to bin/px4."""
     root = root or default_px4()
     bindir = workdir / ".bin"

@@ -37,6 +37,10 @@ log = logging.getLogger(__name__)
 # SITL parameters the harness sets (besides the shipped copter.parm + precland.parm)
 ARDUPILOT_PARAMS = {
     "PLND_LAG": 0.25,  # the CPU model's capture->send latency (about 0.3 s), clamped to ArduPilot's max
+    # below this rangefinder height a lost target means "keep landing vertically", not "retry": the
+    # camera's lowest working height (the model is trained from 4 m up; lower, the view is narrower
+    # than the clearance payload asks for, and the simulator's raster has no detail left)
+    "PLND_ALT_MIN": 4.0,
     "SIM_SPEEDUP": 1,
 }
 
@@ -174,7 +178,7 @@ def fly(sc: Scenario) -> dict:
                 work, binary=sc.sitl_path, extra_params=ARDUPILOT_PARAMS | gimbal, home=home
             )
         else:
-            sitl = start_px4(work, root=sc.px4_path, extra_params=None)
+            sitl = start_px4(work, root=sc.px4_path)
         result["instance"] = sitl.instance
         result["pids"] = [sitl.proc.pid]
         if sitl.autopilot == "ardupilot":  # SERIAL0 accepts once the binary is up
@@ -182,6 +186,13 @@ def fly(sc: Scenario) -> dict:
         vehicle = VehicleLink(sitl.gcs, sc.autopilot, on_text=lambda st: log.info("FC: %s", st.text))
         vehicle.wait("autopilot heartbeat", lambda: vehicle.tm.heartbeat is not None, 60)
         vehicle.request_streams(gimbal=sc.gimbal_pitch_deg is not None)
+        if sc.autopilot == "ardupilot":  # a misspelt name in a defaults file is skipped silently
+            wanted = ARDUPILOT_PARAMS | gimbal
+            got = vehicle.read_params(list(wanted))
+            result["autopilot_params"] = got
+            wrong = {k: got[k] for k, v in wanted.items() if abs(got[k] - v) > 1e-4 * max(1.0, abs(v))}
+            if wrong:
+                raise FlightError(f"ArduPilot did not take parameter(s) {wrong} (wanted {wanted})")
         if sc.gimbal_pitch_deg is not None:
             result["gimbal_pitch_deg"] = sc.gimbal_pitch_deg
             vehicle.point_gimbal(sc.gimbal_pitch_deg)

@@ -117,6 +117,7 @@ class Telemetry:
     acks: dict[int, int] = field(default_factory=dict)
     gimbal: GimbalSample | None = None
     gimbal_samples: list[GimbalSample] = field(default_factory=list)
+    params: dict[str, float] = field(default_factory=dict)  # PARAM_VALUE replies, by name
 
 
 class VehicleLink:
@@ -197,6 +198,9 @@ class VehicleLink:
                     tm.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
                 elif kind == "COMMAND_ACK":
                     tm.acks[msg.command] = msg.result
+                elif kind == "PARAM_VALUE":
+                    name = msg.param_id.decode() if isinstance(msg.param_id, bytes) else msg.param_id
+                    tm.params[name.rstrip("\x00")] = float(msg.param_value)
                 elif kind == "STATUSTEXT":
                     st = StatusText(now, msg.severity, msg.text)
                     tm.texts.append(st)
@@ -295,6 +299,24 @@ class VehicleLink:
         raise FlightError(
             f"timed out after {timeout_s:.0f} s waiting for the gimbal to pitch {pitch_deg:g} deg"
         )
+
+    def read_params(self, names: list[str], timeout_s: float = 10.0) -> dict[str, float]:
+        """The autopilot's values of `names` (PARAM_REQUEST_READ, re-asked each second until all
+        replied: UDP can lose one); FlightError naming the missing ones after `timeout_s`."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._lock:
+                got = {n: self.tm.params[n] for n in names if n in self.tm.params}
+            missing = [n for n in names if n not in got]
+            if not missing:
+                return got
+            if time.monotonic() > deadline:
+                raise FlightError(f"the autopilot did not report parameter(s) {', '.join(missing)}")
+            for name in missing:
+                self.mav.mav.param_request_read_send(self.sysid, 1, name.encode(), -1)
+            ask_again = time.monotonic() + 1.0
+            while time.monotonic() < ask_again and not all(n in self.tm.params for n in names):
+                time.sleep(0.05)
 
     def param_set(self, name: str, value: float, param_type: int = 9) -> None:
         self.mav.mav.param_set_send(self.sysid, 1, name.encode(), value, param_type)
