@@ -59,10 +59,20 @@ def clearance_px_from_metres(metres: float, distance_m: float, focal_px: float) 
 
 def clearance_map(safe: np.ndarray) -> np.ndarray:
     """Approximate clearance (float32, mask pixels) of every pixel; 0 on unsafe pixels."""
+    return _transform(safe, 5)
+
+
+def _precise_map(safe: np.ndarray) -> np.ndarray:
+    """Euclidean clearance (float32) of every pixel; 0 on unsafe pixels."""
+    return _transform(safe, cv2.DIST_MASK_PRECISE)
+
+
+def _transform(safe: np.ndarray, mask: int) -> np.ndarray:
+    """OpenCV's L2 distance transform of `safe` with the outside of the frame counting as unsafe."""
     padded = cv2.copyMakeBorder(
         np.ascontiguousarray(safe).view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0
     )
-    return cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1]
+    return cv2.distanceTransform(padded, cv2.DIST_L2, mask)[1:-1, 1:-1]
 
 
 def exact_clearance(safe: np.ndarray, x: int, y: int, guess: float = 0.0) -> float:
@@ -159,29 +169,26 @@ def _nearest_with(
     d2 = (xs - rx) ** 2 + (ys - ry) ** 2
     k = min(AMPLE_CANDIDATES, d2.size)
     nearest = np.argpartition(d2, k - 1)[:k] if k < d2.size else np.arange(d2.size)
-    for i in nearest[np.argsort(d2[nearest], kind="stable")]:
+    choice = _first_with(safe, dist, xs, ys, nearest[np.argsort(d2[nearest], kind="stable")], need)
+    if choice is not None or k == d2.size:  # found, or every candidate was checked exactly
+        return choice
+    precise = _precise_map(safe)
+    ys, xs = np.nonzero(precise >= need - 1e-3)  # float32 vs exact: rechecked
+    order = np.argsort((xs - rx) ** 2 + (ys - ry) ** 2, kind="stable")
+    return _first_with(safe, precise, xs, ys, order, need)
+
+
+def _first_with(
+    safe: np.ndarray, dist: np.ndarray, xs: np.ndarray, ys: np.ndarray, order: np.ndarray, need: float
+) -> LandingChoice | None:
+    """The first candidate (xs[i], ys[i]) in `order` whose exact clearance is >= `need`, or None;
+    `dist` is the estimate that starts each exact search."""
+    for i in order:
         x, y = int(xs[i]), int(ys[i])
         c = exact_clearance(safe, x, y, float(dist[y, x]))
         if c >= need:
             return LandingChoice(x, y, c)
-    if k == d2.size:
-        return None  # every candidate was checked exactly
-    precise = _precise_map(safe)
-    ys, xs = np.nonzero(precise >= need - 1e-3)  # float32 vs exact: recheck below
-    for i in np.argsort((xs - rx) ** 2 + (ys - ry) ** 2, kind="stable"):
-        x, y = int(xs[i]), int(ys[i])
-        c = exact_clearance(safe, x, y, float(precise[y, x]))
-        if c >= need:
-            return LandingChoice(x, y, c)
     return None
-
-
-def _precise_map(safe: np.ndarray) -> np.ndarray:
-    """Euclidean clearance (float32) of every pixel, the outside of the frame counting as unsafe."""
-    padded = cv2.copyMakeBorder(
-        np.ascontiguousarray(safe).view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0
-    )
-    return cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
 
 
 def _fallback_exact(safe: np.ndarray, min_clearance: float) -> LandingChoice | None:

@@ -64,6 +64,7 @@ VEHICLE_COLORS = (
 )
 MATERIAL_IDS = {name: i for i, name in enumerate(MATERIALS)}
 TEXTURE_AMPLITUDE = np.array([m[2] for m in MATERIALS.values()], dtype=np.float32)
+BASE_COLORS = np.array([m[0] for m in MATERIALS.values()], dtype=np.float32)
 
 
 @dataclass(frozen=True)
@@ -121,10 +122,21 @@ class _World:
         j = int(np.clip(round(x / self.spacing), 0, self.n - 1))
         return float(self.h[i, j])
 
-    def add_box(self, x: float, y: float, size: tuple[float, ...], material: str, yaw: float) -> None:
+    def add_box(
+        self,
+        x: float,
+        y: float,
+        size: tuple[float, ...],
+        material: str,
+        yaw: float,
+        color: np.ndarray | None = None,
+    ) -> None:
+        """A box standing on the ground at (x, y), coloured `color`, or by default the material's
+        colour varied with the world's random stream."""
         verts, faces = box_mesh(np.array([x, y, self.height_at(x, y) - 0.05]), np.array(size), yaw)
-        base = np.array(MATERIALS[material][0], dtype=np.float32)
-        color = np.clip(base * (1 + MATERIALS[material][1] * self.rng.uniform(-1, 1, 3)), 0, 1)
+        if color is None:
+            base = np.array(MATERIALS[material][0], dtype=np.float32)
+            color = np.clip(base * (1 + MATERIALS[material][1] * self.rng.uniform(-1, 1, 3)), 0, 1)
         self.objects.append(
             SurfaceMesh(
                 vertices=verts,
@@ -288,7 +300,7 @@ def _dry_ground(w: _World, rng: np.random.Generator) -> None:
     """Dry or bare ground: grass and dirt take one of `DRY_COLORS` (patchy), crossed by vehicle tracks
     (pairs of lighter or darker lines; appearance only, the ground stays as flat as it was)."""
     ground = (w.mat == MATERIAL_IDS["grass"]) | (w.mat == MATERIAL_IDS["dirt"])
-    base = np.array([MATERIALS[m][0] for m in MATERIALS], dtype=np.float32)[w.mat]
+    base = BASE_COLORS[w.mat]
     color = np.array(DRY_COLORS[rng.integers(len(DRY_COLORS))], dtype=np.float32)
     patch = 1.0 + 0.12 * fbm(rng, w.n, w.size, [20.0, 6.0])[..., None]
     tint = color * patch / base
@@ -336,17 +348,10 @@ def _yard(w: _World, rng: np.random.Generator, placed: list[tuple[float, float, 
     y = cy + (b / 2 - size[0] / 2 - 0.8) * rng.choice([-1.0, 1.0])
     while x + size[1] < cx + a / 2 - 1.0 and rng.random() < 0.85:
         if rng.random() < 0.8:
-            centre = np.array([x + size[1] / 2, y, w.height_at(x + size[1] / 2, y) - 0.05])
-            verts, faces = box_mesh(centre, np.array([size[1], size[0], size[2]]), rng.normal(0, 0.03))
+            yaw = rng.normal(0, 0.03)
             paint = np.array(VEHICLE_COLORS[rng.integers(len(VEHICLE_COLORS))], dtype=np.float32)
-            w.objects.append(
-                SurfaceMesh(
-                    vertices=verts,
-                    faces=faces,
-                    colors=np.tile(paint * rng.uniform(0.9, 1.1), (len(verts), 1)),
-                    material=np.full(len(verts), MATERIAL_IDS["vehicle"]),
-                    override=np.zeros(len(verts), dtype=bool),
-                )
+            w.add_box(
+                x + size[1] / 2, y, (size[1], size[0], size[2]), "vehicle", yaw, paint * rng.uniform(0.9, 1.1)
             )
         x += size[1] + rng.uniform(0.6, 1.5)
 
@@ -447,7 +452,7 @@ def generate_terrain(seed: int, opts: TerrainOptions | None = None) -> SurfaceMe
 
 def _to_mesh(w: _World) -> SurfaceMesh:
     """Turn the grids into the colored mesh, with patchy color variation per material."""
-    base = np.array([m[0] for m in MATERIALS.values()], dtype=np.float32)
+    base = BASE_COLORS
     var = np.array([m[1] for m in MATERIALS.values()], dtype=np.float32)
     patches = np.stack([w.noise([6.0, 2.0, 0.7]) for _ in range(3)], axis=-1)
     lum = w.noise([10.0, 3.0])[..., None]
