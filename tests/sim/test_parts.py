@@ -7,6 +7,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from types import SimpleNamespace
 
@@ -17,6 +18,7 @@ from tools.sim import procs
 from tools.sim.metrics import aggregate, landing_metrics, stream_stats
 from tools.sim.scene import bright_pad_scene
 from tools.sim.tap import MavlinkTap, TargetRecord
+from tools.sim.vehicle import FlightError, VehicleLink
 
 
 def _landing_target_bytes(time_usec: int) -> bytes:
@@ -198,3 +200,60 @@ def test_cli_errors_are_one_line(args, needle):
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("python -m tools.sim fly: error: ") and needle in lines[0]
+
+
+class _ParamPeer(threading.Thread):
+    """An autopilot's parameter protocol on UDP, decoded by pymavlink: it ignores the first
+    `lose` PARAM_SETs of each name (a lossy link) and takes every value except those in `refuse`."""
+
+    def __init__(self, port: int, *, lose: int = 1, refuse: tuple[str, ...] = ()) -> None:
+        super().__init__(daemon=True)
+        self.conn = mavutil_v2().mavlink_connection(
+            f"udpin:127.0.0.1:{port}", source_system=1, source_component=1
+        )
+        self.lose, self.refuse = lose, refuse
+        self.values: dict[str, float] = {"PLD_FAPPR_ALT": 0.1, "PLD_HACC_RAD": 0.2}
+        self.sets: dict[str, int] = {}
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            msg = self.conn.recv_match(type="PARAM_SET", blocking=True, timeout=0.1)
+            if msg is None:
+                continue
+            name = msg.param_id.rstrip("\x00")
+            self.sets[name] = self.sets.get(name, 0) + 1
+            if self.sets[name] <= self.lose:
+                continue
+            if name not in self.refuse:
+                self.values[name] = msg.param_value
+            self.conn.mav.param_value_send(name.encode(), self.values[name], 9, len(self.values), 0)
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("refuse", [(), ("PLD_HACC_RAD",)])
+def test_set_params_resends_until_read_back_and_names_what_was_not_taken(refuse):
+    port = _free_udp_port()
+    peer = _ParamPeer(port, refuse=refuse)
+    peer.start()
+    link = VehicleLink(f"udpout:127.0.0.1:{port}", "px4")
+    try:
+        wanted = {"PLD_FAPPR_ALT": 4.0, "PLD_HACC_RAD": 0.5}
+        if not refuse:
+            assert link.set_params(wanted, timeout_s=8.0) == pytest.approx(wanted)
+            assert peer.values == pytest.approx(wanted)
+            assert all(n >= 2 for n in peer.sets.values())  # the lost first set was sent again
+        else:
+            with pytest.raises(FlightError, match=r"PLD_HACC_RAD=0\.5 \(read back 0\.2") as err:
+                link.set_params(wanted, timeout_s=3.0)
+            assert "PLD_FAPPR_ALT" not in str(err.value)
+    finally:
+        link.close()
+        peer.stop.set()
+        peer.join(1.0)
+        peer.conn.close()

@@ -30,7 +30,7 @@ from .metrics import MAX_TARGET_AGE_MS, landing_metrics
 from .mission_mavsdk import MavsdkMission, connection_url
 from .scene import SimScene
 from .tap import MavlinkTap
-from .vehicle import HOME_SETTLE_TOL_M, FlightError, StatusText, VehicleLink, settled
+from .vehicle import HOME_SETTLE_TOL_M, FlightError, StatusText, VehicleLink, same_param, settled
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +44,12 @@ ARDUPILOT_PARAMS = {
     "SIM_SPEEDUP": 1,
 }
 
+# PX4 parameters the harness sets over MAVLink (read back) before the flight
+PX4_PARAMS = {
+    # below this rangefinder height a target gap over 0.5 s in the descent means "final approach":
+    # land where it is (PX4's counterpart of PLND_ALT_MIN; default 0.1 m, i.e. search again)
+    "PLD_FAPPR_ALT": 4.0,
+}
 
 SITL_HOME = "-35.363262,149.165237,584"  # ArduPilot SITL's default home (lat, lon, alt m) for --home-heading
 TOUCHDOWN_HEIGHT_M = 0.15  # local height (above the ground level taken at arming) that counts as down
@@ -190,7 +196,7 @@ def fly(sc: Scenario) -> dict:
             wanted = ARDUPILOT_PARAMS | gimbal
             got = vehicle.read_params(list(wanted))
             result["autopilot_params"] = got
-            wrong = {k: got[k] for k, v in wanted.items() if abs(got[k] - v) > 1e-4 * max(1.0, abs(v))}
+            wrong = {k: got[k] for k, v in wanted.items() if not same_param(got[k], v)}
             if wrong:
                 raise FlightError(f"ArduPilot did not take parameter(s) {wrong} (wanted {wanted})")
         if sc.gimbal_pitch_deg is not None:
@@ -198,6 +204,7 @@ def fly(sc: Scenario) -> dict:
             vehicle.point_gimbal(sc.gimbal_pitch_deg)
         if sc.autopilot == "px4":
             vehicle.param_set("SDLOG_MODE", _px4_int(-1), 6)
+            result["autopilot_params"] = vehicle.set_params(PX4_PARAMS)
         if sc.payload:
             tap = MavlinkTap(*sitl.companion)
             tap.start()

@@ -64,6 +64,11 @@ def settled(samples: list[tuple[float, float]], now: float, window_s: float, tol
     return all(abs(v - held[-1]) <= tol for v in held)
 
 
+def same_param(got: float, wanted: float) -> bool:
+    """A parameter read back (float32 on the wire) equals the value that was set."""
+    return abs(got - wanted) <= 1e-4 * max(1.0, abs(wanted))
+
+
 @dataclass(frozen=True)
 class GimbalSample:
     """One GIMBAL_DEVICE_ATTITUDE_STATUS as received: monotonic s, quaternion (w, x, y, z), and its
@@ -320,6 +325,29 @@ class VehicleLink:
 
     def param_set(self, name: str, value: float, param_type: int = 9) -> None:
         self.mav.mav.param_set_send(self.sysid, 1, name.encode(), value, param_type)
+
+    def set_params(self, values: dict[str, float], timeout_s: float = 10.0) -> dict[str, float]:
+        """Set float parameters (PARAM_SET, REAL32) and read each back: the set is re-sent each second
+        until the autopilot's PARAM_VALUE carries the value (UDP can lose either); FlightError naming
+        the ones it did not take after `timeout_s`. Returns the values read back."""
+        with self._lock:
+            for name in values:
+                self.tm.params.pop(name, None)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._lock:
+                got = {n: self.tm.params[n] for n in values if n in self.tm.params}
+            wrong = [n for n, v in values.items() if n not in got or not same_param(got[n], v)]
+            if not wrong:
+                return got
+            if time.monotonic() > deadline:
+                raise FlightError(
+                    "the autopilot did not take parameter(s) "
+                    + ", ".join(f"{n}={values[n]:g} (read back {got.get(n)})" for n in wrong)
+                )
+            for name in wrong:
+                self.param_set(name, values[name])
+            time.sleep(1.0)
 
     def set_mode(self, name: str) -> None:
         if self.autopilot == "ardupilot":
