@@ -203,3 +203,43 @@ def test_trimmed_calibration_gives_typical_images_a_finer_step():
     ratios = {name: trimmed[name] / plain[name] for name in plain if name in trimmed and plain[name] > 0}
     assert all(r <= 1.0 + 1e-6 for r in ratios.values())  # no tensor coarser
     assert min(ratios.values()) < 0.85  # the deep ones the checkerboard drove are finer (0.76 measured)
+
+
+def test_photometric_gamma_is_applied_before_brightness_and_contrast_and_stays_in_range():
+    from tools.model.train import TrainConfig, photometric
+
+    x = tf.constant(np.linspace(0.0, 1.0, 64, dtype=np.float32).reshape(8, 8, 1))
+    fixed = TrainConfig(brightness=0.0, gamma=(2.0, 2.0))
+    tf.random.set_seed(3)
+    out = photometric(tf, x, fixed).numpy()
+    # gamma 2 squares each pixel; contrast then scales about the mean by a factor in [0.7, 1.3]
+    sq = x.numpy() ** 2
+    factor = (out - out.mean()) / (sq - sq.mean())
+    assert np.allclose(factor[np.abs(sq - sq.mean()) > 0.05], factor.flat[0], atol=1e-3)
+    assert 0.7 - 1e-4 <= factor.flat[0] <= 1.3 + 1e-4
+    wide = TrainConfig(brightness=0.3, gamma=(0.5, 2.0))
+    for seed in range(20):
+        tf.random.set_seed(seed)
+        y = photometric(tf, x, wide).numpy()
+        assert y.min() >= 0.0 and y.max() <= 1.0
+        assert np.all(np.diff(y.ravel()) >= -1e-6)  # monotone: the ordering of grey levels is kept
+
+
+@pytest.mark.parametrize(
+    "opts, needle",
+    [
+        (["--gamma", "2,1"], "0 < LO <= HI"),
+        (["--gamma", "x"], "expected LO,HI"),
+        (["--brightness", "1.5"], "[0, 1)"),
+    ],
+)
+def test_train_refuses_bad_photometric_options_in_one_line(tmp_path, capsys, opts, needle):
+    from tools.model import train
+
+    p = argparse.ArgumentParser()
+    train.add_arguments(p)
+    args = p.parse_args([str(tmp_path), "--out", str(tmp_path / "o"), *opts])
+    args.argv = []
+    assert train.main(args) == 2
+    out = capsys.readouterr().out.strip()
+    assert out.count("\n") == 0 and needle in out and not (tmp_path / "o").exists()

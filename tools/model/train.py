@@ -2,7 +2,9 @@
 
 Paper defaults: Adam, learning rate 5e-5, up to 100 epochs, early stopping on the test loss with
 patience 15, categorical cross-entropy (binary for the logistic head) and accuracy, N repeated runs
-keeping the lowest test loss. Augmentations: brightness, contrast, flips and 90-degree rotations.
+keeping the lowest test loss. Augmentations: brightness, contrast, flips and 90-degree rotations;
+optionally a random gamma (`--gamma LO,HI`), so that a ground's absolute brightness (which follows
+the camera's exposure and the season as much as the ground) weighs less than its texture.
 
 The network is fully convolutional, so it trains on random `--crop` crops (the test split is
 scored on whole test images cut into crop-sized tiles) and converts at 512x512 later; the crop is
@@ -47,6 +49,21 @@ class TrainConfig:
     max_minutes: float | None = None
     test_images: int | None = None
     init_from: str | None = None
+    brightness: float = 0.15  # random additive brightness, +- this (on pixel / 255)
+    gamma: tuple[float, float] | None = None  # random gamma, log-uniform in [lo, hi]; None: off
+
+
+def photometric(tf: Any, x: Any, cfg: TrainConfig) -> Any:
+    """The image-only augmentation of one training crop in [0, 1]: gamma (when on), then brightness
+    and contrast, clipped to [0, 1]. The mask is untouched: none of these changes what is safe."""
+    if cfg.gamma is not None:
+        lo, hi = (float(v) for v in cfg.gamma)
+        g = tf.exp(tf.random.uniform([], tf.math.log(lo), tf.math.log(hi)))
+        x = tf.pow(tf.clip_by_value(x, 0.0, 1.0), g)
+    if cfg.brightness > 0:
+        x = tf.image.random_brightness(x, cfg.brightness)
+    x = tf.image.random_contrast(x, 0.7, 1.3)
+    return tf.clip_by_value(x, 0.0, 1.0)
 
 
 def _decode(tf: Any, path: Any) -> Any:
@@ -57,7 +74,8 @@ def make_datasets(tf: Any, data: list[Path], cfg: TrainConfig, head: str) -> tup
     """(train, test) tf.data pipelines and a data summary.
 
     Train: cached decoded images -> shuffle -> random crop (image and mask together) -> flips and
-    rot90 -> brightness/contrast on the image only -> batch. Test: crop-sized tiles, no augmentation.
+    rot90 -> gamma/brightness/contrast on the image only (`photometric`) -> batch. Test:
+    crop-sized tiles, no augmentation.
     """
     all_samples = ds.load_samples(data)
     train, test = ds.split(all_samples, "train"), ds.split(all_samples, "test")
@@ -80,9 +98,7 @@ def make_datasets(tf: Any, data: list[Path], cfg: TrainConfig, head: str) -> tup
         both = tf.image.rot90(both, k=tf.random.uniform([], 0, 4, dtype=tf.int32))
         img, mask = both[..., :1], both[..., 1:]
         x, y = to_xy(img, mask)
-        x = tf.image.random_brightness(x, 0.15)
-        x = tf.image.random_contrast(x, 0.7, 1.3)
-        return tf.clip_by_value(x, 0.0, 1.0), y
+        return photometric(tf, x, cfg), y
 
     def tiles(img: Any, mask: Any) -> Any:
         # The central n*crop square cut into n x n crop-sized tiles: the test split is scored on
@@ -302,7 +318,8 @@ def train(spec: UNetSpec, cfg: TrainConfig, data: list[Path], out: Path, command
                 "flip lr",
                 "flip ud",
                 "rot90",
-                "brightness 0.15",
+                *([f"gamma {cfg.gamma[0]:g}-{cfg.gamma[1]:g}"] if cfg.gamma else []),
+                f"brightness {cfg.brightness:g}",
                 "contrast 0.7-1.3",
             ],
             "wall_minutes": round((time.monotonic() - t0) / 60, 1),
@@ -353,12 +370,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-minutes", type=float, help="stop after the epoch that passes this wall time")
     p.add_argument("--init-from", help="start from this .keras model's weights (same architecture)")
     p.add_argument("--test-images", type=int, help="score N test images (evenly spread) each epoch")
+    p.add_argument(
+        "--brightness", type=float, default=d.brightness, help="random brightness, +- this on pixel/255"
+    )
+    p.add_argument(
+        "--gamma",
+        metavar="LO,HI",
+        help="random gamma, log-uniform in [LO, HI] (e.g. 0.6,1.7; default: off)",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
     try:
         spec = spec_from_args(args.preset, args)
         UNetSpec(**{**asdict(spec), "height": args.crop, "width": args.crop})
+        gamma = _gamma_range(args.gamma)
+        if not 0 <= args.brightness < 1:
+            raise ValueError(f"--brightness {args.brightness:g}: expected a number in [0, 1)")
     except ValueError as exc:
         print(f"train: error: {exc}")
         return 2
@@ -374,6 +402,8 @@ def main(args: argparse.Namespace) -> int:
         args.max_minutes,
         args.test_images,
         args.init_from,
+        args.brightness,
+        gamma,
     )
     try:
         record = train(spec, cfg, args.data, args.out, command_line("python -m tools.model train", args.argv))
@@ -387,3 +417,16 @@ def main(args: argparse.Namespace) -> int:
         f"(paper: 0.373 / 0.815); wrote {args.out / 'best.keras'}"
     )
     return 0
+
+
+def _gamma_range(text: str | None) -> tuple[float, float] | None:
+    """--gamma LO,HI as a range with 0 < LO <= HI; ValueError with the option's text otherwise."""
+    if text is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--gamma {text!r}: expected LO,HI, e.g. 0.6,1.7") from None
+    if not 0 < lo <= hi:
+        raise ValueError(f"--gamma {text!r}: expected 0 < LO <= HI")
+    return lo, hi
