@@ -60,6 +60,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="FILE", help="write the full results as JSON")
     p.add_argument("--plot", metavar="PNG", help="plot accuracy against θs (needs matplotlib)")
     p.add_argument("--max-frames", type=int, metavar="N", help="use only the first N frames of each video")
+    p.add_argument(
+        "--exposure",
+        type=float,
+        metavar="GAMMA",
+        help="raise every frame's levels to this gamma before the pipeline (< 1 brighter, > 1 darker): "
+        "the same sites as a camera exposed differently sees them (default: frames as recorded)",
+    )
 
 
 def _check_plot_available() -> None:
@@ -69,8 +76,32 @@ def _check_plot_available() -> None:
         raise InputError("--plot needs matplotlib: pip install 'payload[plot]' (or matplotlib)") from None
 
 
+class _Exposed:
+    """A video reader whose frames pass through a gamma lookup table (gate, model and sweep alike)."""
+
+    def __init__(self, reader: VideoReader, gamma: float) -> None:
+        self.reader, self.info = reader, reader.info
+        self.lut = exposure_lut(gamma)
+
+    def frames(self) -> Any:
+        for index, ts, frame in self.reader.frames():
+            yield index, ts, self.lut[frame]
+
+
+def exposure_lut(gamma: float) -> np.ndarray:
+    """uint8 -> uint8 table of 255 * (v / 255) ** gamma, rounded: 0 and 255 stay fixed."""
+    v = np.arange(256, dtype=np.float64) / 255.0
+    return np.round(255.0 * v**gamma).astype(np.uint8)
+
+
 def validate_video(
-    entry: ManifestEntry, backend: Any, meta: Any, cfg: Any, max_frames: int | None, progress: Progress
+    entry: ManifestEntry,
+    backend: Any,
+    meta: Any,
+    cfg: Any,
+    max_frames: int | None,
+    progress: Progress,
+    exposure: float | None = None,
 ) -> VideoResult:
     """Inference once over the video; the configured setting and the whole sweep from the same planes."""
     perc_cfg = cfg.perception
@@ -93,7 +124,8 @@ def validate_video(
 
     with VideoReader(entry.video) as reader:
         progress.total = min(reader.info.frame_count, max_frames or reader.info.frame_count)
-        run_video(reader, backend, perception.preprocess, on_result, max_frames=max_frames)
+        source = reader if exposure is None else _Exposed(reader, exposure)
+        run_video(source, backend, perception.preprocess, on_result, max_frames=max_frames)
     declared = reader.info.frame_count
     if 0 < frames[0] < declared and (max_frames is None or frames[0] < max_frames):
         progress.close()
@@ -113,6 +145,8 @@ def main(args: argparse.Namespace) -> int:
         _check_plot_available()
     if args.max_frames is not None and args.max_frames < 1:
         raise InputError("--max-frames must be >= 1")
+    if args.exposure is not None and not (math.isfinite(args.exposure) and 0.1 <= args.exposure <= 10):
+        raise InputError(f"--exposure {args.exposure:g}: expected a gamma in [0.1, 10] (1 = as recorded)")
     for flag, out in (("--csv", args.csv), ("--json", args.json), ("--plot", args.plot)):
         if out:
             check_writable(Path(out), flag)  # before the long run, not after it
@@ -125,7 +159,7 @@ def main(args: argparse.Namespace) -> int:
             label = f"[{i}/{len(entries)}] {entry.video.name} "
             progress = Progress(0, label)
             try:
-                r = validate_video(entry, backend, meta, cfg, args.max_frames, progress)
+                r = validate_video(entry, backend, meta, cfg, args.max_frames, progress, args.exposure)
             except KeyboardInterrupt:  # report and save the videos already finished
                 progress.close()
                 if not results:
@@ -155,8 +189,8 @@ def main(args: argparse.Namespace) -> int:
     if args.csv:
         write_csv(Path(args.csv), results)
     if args.json:
-        write_json(Path(args.json), {**to_json(results, failures, acc, table, str(mpath)),
-                                     "interrupted": interrupted})  # fmt: skip
+        extra = {"exposure_gamma": args.exposure, "interrupted": interrupted}
+        write_json(Path(args.json), {**to_json(results, failures, acc, table, str(mpath)), **extra})
     if args.plot:
         plot(Path(args.plot), acc)
     if interrupted:

@@ -6,6 +6,7 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from payload import cli
@@ -257,3 +258,37 @@ def test_paper_table_puts_model_metrics_beside_v1_v2():
         for k in ("train_accuracy", "test_accuracy", "train_loss", "test_loss", "v1", "v2")
     ]
     assert "E1+E2" in text.splitlines()[-1]
+
+
+def test_exposure_lut_is_monotone_fixes_the_ends_and_gamma_one_is_the_identity():
+    assert np.array_equal(validate.exposure_lut(1.0), np.arange(256, dtype=np.uint8))
+    for g in (0.3, 0.7, 1.4, 4.0):
+        lut = validate.exposure_lut(g).astype(int)
+        assert lut[0] == 0 and lut[255] == 255 and np.all(np.diff(lut) >= 0)
+        assert (lut[128] > 128) == (g < 1)  # < 1 brightens, > 1 darkens
+    assert validate.exposure_lut(2.0)[128] == round(255 * (128 / 255) ** 2)
+
+
+def test_exposure_changes_what_the_pipeline_sees(tmp_path, make_video, fake_model, capsys):
+    # the fake model calls bright safe: a bright safe site darkened (gamma 8: 220 -> about 77) reads unsafe
+    m = write_manifest(tmp_path, make_video, [("safe1.avi", "safe", "safe", None)])
+    verdicts = {}
+    for gamma in (None, 1.0, 8.0):
+        out_json = tmp_path / f"v{gamma}.json"
+        args = ["validate", str(m), "--json", str(out_json)] + (
+            [] if gamma is None else ["--exposure", str(gamma)]
+        )
+        assert cli.main(args) == 0
+        data = json.loads(out_json.read_text())
+        assert data["exposure_gamma"] == gamma
+        verdicts[gamma] = data["videos"][0]["verdict"]
+    capsys.readouterr()
+    assert verdicts == {None: "safe", 1.0: "safe", 8.0: "unsafe"}
+
+
+@pytest.mark.parametrize("gamma", ["0", "-1", "20", "nan"])
+def test_bad_exposure_is_one_line_before_any_video(tmp_path, make_video, fake_model, capsys, gamma):
+    m = write_manifest(tmp_path, make_video, [("safe1.avi", "safe", "safe", None)])
+    rc = cli.main(["validate", str(m), "--exposure", gamma])
+    _, err = capsys.readouterr()
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "--exposure" in err and not fake_model
