@@ -149,3 +149,27 @@ def test_sun_glints_sparkle_on_water_only() -> None:
     assert (some >= dry - 1e-6).all()
     lit_some, lit_many = (some - dry > 0.1)[water].mean(), (many - dry > 0.1)[water].mean()
     assert 0.0 < lit_some < lit_many < 0.5
+
+
+def test_a_view_that_never_sees_enough_surface_keeps_the_best_draw(small_scene) -> None:
+    """With an unreachable --min-hit-fraction every draw is short: the pair is the draw that saw the
+    most surface (not merely the last), and its record says how much that was."""
+    from tools.dataset.augment import sample_lighting
+    from tools.dataset.camera import CameraOptions
+    from tools.dataset.dataset import VIEW_TRIES, BuildOptions, render_pair, sample_camera
+    from tools.dataset.render import Renderer
+
+    cam_opts = CameraOptions(
+        width=48, height=48, min_height_m=30.0, max_height_m=60.0, max_deflection_deg=45.0
+    )
+    opts = BuildOptions(camera=cam_opts, min_hit_fraction=1.01, augment=False)
+    renderer = Renderer(small_scene.mesh, texture_seed=0)
+    replay = np.random.default_rng(7)
+    hits = []
+    for _ in range(VIEW_TRIES):
+        cam, _ = sample_camera(renderer, small_scene, replay, cam_opts)
+        light = sample_lighting(replay, opts.photometric)
+        hits.append(float(renderer.render(cam, light).hit.mean()))
+    assert hits[-1] < max(hits)  # the last draw is not the best one, so the two can be told apart
+    _, _, record = render_pair(renderer, small_scene, np.random.default_rng(7), opts)
+    assert record["hit_fraction"] == pytest.approx(max(hits))

@@ -178,3 +178,29 @@ def test_chunks_tile_the_survey_with_margins() -> None:
     assert (owners.sum(axis=0) >= 1).all()
     for t in tiles:
         assert t.inner[2] - t.inner[0] <= 80.0 and t.outer[0] == t.inner[0] - 9.5
+
+
+def test_surveyed_share_counts_occupied_square_metres() -> None:
+    from tools.dataset.scene import surveyed_share
+
+    full = np.mgrid[0:40, 0:40].reshape(2, -1).T + 0.5  # one point in every 1 m cell of 40 x 40 m
+    assert surveyed_share(full, (0.0, 0.0, 40.0, 40.0)) == pytest.approx(1.0)
+    corner = full[(full[:, 0] < 10) & (full[:, 1] < 10)]
+    assert surveyed_share(corner, (0.0, 0.0, 40.0, 40.0)) == pytest.approx(100 / 1600)
+    assert surveyed_share(full[:9], (0.0, 0.0, 40.0, 40.0)) == 0.0
+
+
+def test_a_chunk_that_is_mostly_holes_is_not_rendered(tmp_path: Path) -> None:
+    """A survey with one well-covered 80 m square and one holding a few dozen scattered points (a
+    lake, or the edge of an orthophoto that coloured it): only the first becomes a scene, where a
+    camera aimed at the second would see little but holes (it used to be kept, being >= 10 points,
+    and a build over it could fail with 'could not place a camera')."""
+    import trimesh
+
+    rng = np.random.default_rng(1)
+    dense = np.column_stack([rng.uniform(0, 80, (20000, 2)), rng.normal(0, 0.01, 20000)])
+    sparse = np.column_stack([rng.uniform([80, 0], [160, 80], (60, 2)), np.zeros(60)])
+    path = tmp_path / "two.ply"
+    trimesh.PointCloud(np.vstack([dense, sparse])).export(path)
+    slices = SurveySlices(path, SurveyOptions(chunk_m=80.0), LabelOptions(), FeatureOptions(), seed=0)
+    assert len(slices.chunks) == 1 and slices.chunks[0].inner[2] <= 80.5

@@ -28,6 +28,7 @@ from .render import Renderer
 from .scene import LabelledScene
 
 SPLITS = ("train", "test", "representative")
+VIEW_TRIES = 20  # camera draws per image before the one that saw most surface is kept
 
 
 @dataclass(frozen=True)
@@ -94,12 +95,17 @@ def render_pair(
     renderer: Renderer, scene: LabelledScene, rng: np.random.Generator, opts: BuildOptions
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """One 8-bit gray image, its 0/255 mask and the index fields (without id/split/paths)."""
-    for _ in range(20):
+    best = None
+    for _ in range(VIEW_TRIES):
         cam, meta = sample_camera(renderer, scene, rng, opts.camera)
         light = sample_lighting(rng, opts.photometric)
         view = renderer.render(cam, light)
+        if best is None or view.hit.mean() > best[2].hit.mean():
+            best = (cam, meta, view, light)
         if view.hit.mean() >= opts.min_hit_fraction:
             break
+    else:  # no draw saw enough surface: keep the one that saw most (its hit_fraction says so)
+        cam, meta, view, light = best
     if opts.augment and opts.camera_effects:
         gray = camera_effects(random_gray(view.color, rng, opts.effects), rng, opts.effects)
     else:
@@ -120,6 +126,7 @@ def render_pair(
         "shadows": int(light.shadows),
         "glints": light.glints,
         "safe_fraction": float((mask > 0).mean()),
+        "hit_fraction": float(view.hit.mean()),
     }
     return to_uint8(gray), mask, record
 
@@ -202,6 +209,7 @@ def _write_meta(out: Path, rows: list[dict], opts: BuildOptions, command: str) -
         "sources": sorted({r["source"] for r in rows}),
         "mask_values": {"safe": 255, "unsafe": 0},
         "image": "8-bit gray PNG",
+        "below_min_hit_fraction": sum(r["hit_fraction"] < opts.min_hit_fraction for r in rows),
         "options": asdict(opts),
         "command": command,
     }

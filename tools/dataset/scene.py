@@ -10,10 +10,22 @@ from pathlib import Path
 import numpy as np
 
 from .features import FeatureOptions
+from .geotiff import colour_from_ortho
 from .labels import LabelledPoints, LabelOptions, label_mesh, load_polygons, polygon_mask
 from .mesh import NO_MATERIAL, SurfaceMesh, chunks, delaunay_25d, in_bounds
 from .survey import PointCloud, intensity_gray, load_survey, shaded_relief
 from .terrain import TerrainOptions, generate_terrain
+
+MIN_SURVEYED = 0.1  # chunks with less of their area surveyed are skipped: a camera aimed there sees holes
+
+
+def surveyed_share(xy: np.ndarray, bounds: tuple[float, float, float, float]) -> float:
+    """Share of the 1 m cells of `bounds` that hold at least one of the points `xy` (at least 10)."""
+    if len(xy) < 10:
+        return 0.0
+    xmin, ymin, xmax, ymax = bounds
+    cells = np.unique(np.floor(xy - [xmin, ymin]).astype(np.int64), axis=0)
+    return len(cells) / max(1.0, np.ceil(xmax - xmin) * np.ceil(ymax - ymin))
 
 
 @dataclass(frozen=True)
@@ -27,6 +39,7 @@ class SurveyOptions:
     units_per_metre: float | None = None  # override the LAS unit detection
     mesh_cell_m: float | None = None  # point clouds: one point per cell before triangulating (None: auto)
     mesh_height: str = "median"  # which point of a cell: "median" (denoise) or "top" (canopy surface)
+    colour_from: Path | None = None  # a GeoTIFF orthophoto: colour the points from it, keep its overlap
 
 
 @dataclass
@@ -61,6 +74,8 @@ class SurveySlices:
         self.path = Path(path)
         self.opts, self.labels, self.features, self.seed = opts, labels, features, seed
         cloud = load_survey(self.path, opts.units_per_metre)
+        if opts.colour_from is not None:
+            cloud = colour_from_ortho(cloud, opts.colour_from)
         self.origin = np.floor(cloud.xyz.min(axis=0))
         cloud.xyz = cloud.xyz - self.origin
         override = np.zeros(len(cloud.xyz), dtype=bool)
@@ -75,7 +90,7 @@ class SurveySlices:
         self.chunks = [
             c
             for c in chunks((lo[0], lo[1], hi[0], hi[1]), opts.chunk_m, margin)
-            if in_bounds(cloud.xyz[:, :2], c.inner).sum() >= 10
+            if surveyed_share(cloud.xyz[in_bounds(cloud.xyz[:, :2], c.inner), :2], c.inner) >= MIN_SURVEYED
         ]
 
     def __len__(self) -> int:

@@ -73,12 +73,17 @@ def _load_las(path: Path) -> tuple[PointCloud, float]:
     return PointCloud(xyz, rgb, intensity, cls), _las_metres_per_unit(las)
 
 
+def geotiff_metres_per_unit(code: int | None) -> float:
+    """Metres per unit of a GeoTIFF ProjLinearUnits code (EPSG 9001 m, 9002 ft, 9003 US ft), else 1."""
+    return _GEOTIFF_UNITS.get(int(code), 1.0) if code is not None else 1.0
+
+
 def _las_metres_per_unit(las) -> float:
     """Metres per coordinate unit from the GeoKey directory (ProjLinearUnits 3076), default 1."""
     for vlr in las.header.vlrs:
         for key in getattr(vlr, "geo_keys", []):
             if key.id == 3076 and key.tiff_tag_location == 0:
-                return _GEOTIFF_UNITS.get(int(key.value_offset), 1.0)
+                return geotiff_metres_per_unit(key.value_offset)
     return 1.0
 
 

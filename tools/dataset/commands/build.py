@@ -90,5 +90,7 @@ def main(args: argparse.Namespace) -> int:
     plan = scene_plan(args, args.count, args.images_per_scene)
     rows = build(args.out, plan, opts, command_line(), args.workers)
     safe = sum(r["safe_fraction"] for r in rows) / len(rows)
-    print(f"wrote {len(rows)} image/mask pairs to {args.out} (mean safe fraction {safe:.2f})")
+    short = sum(r["hit_fraction"] < args.min_hit_fraction for r in rows)
+    note = f"; {short} saw less surface than --min-hit-fraction (index.csv hit_fraction)" if short else ""
+    print(f"wrote {len(rows)} image/mask pairs to {args.out} (mean safe fraction {safe:.2f}{note})")
     return 0

@@ -10,6 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from ..features import FeatureOptions
+from ..geotiff import read_georef
 from ..labels import LabelOptions
 from ..scene import LabelledScene, SurveyOptions, SurveySlices, procedural_scene
 from ..terrain import TerrainOptions
@@ -75,6 +76,14 @@ def add_scene_args(p: argparse.ArgumentParser) -> None:
         choices=("median", "top"),
         default="median",
         help="which point of each cell: median (denoises ground) or top (canopy envelope)",
+    )
+    g.add_argument(
+        "--colour-from",
+        type=Path,
+        default=None,
+        metavar="ORTHO.tif",
+        help="colour the survey's points from this north-up GeoTIFF orthophoto (same coordinate "
+        "system) and keep only the part it covers: real appearance for a survey without RGB",
     )
     g.add_argument(
         "--units-per-metre",
@@ -173,7 +182,10 @@ def options(args: argparse.Namespace) -> tuple[LabelOptions, FeatureOptions, Sur
         units_per_metre=args.units_per_metre,
         mesh_cell_m=args.mesh_cell,
         mesh_height=args.mesh_height,
+        colour_from=args.colour_from,
     )
+    if args.colour_from is not None:
+        read_georef(args.colour_from)  # a missing or unreferenced photo fails before anything is written
     if args.rivers < 0:
         raise ValueError(f"--rivers must be 0 or more, not {args.rivers}")
     if not 0.0 <= args.dry <= 1.0:
