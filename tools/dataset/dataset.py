@@ -26,6 +26,8 @@ from .camera import Camera, CameraOptions, camera_from_target
 from .progress import progress
 from .render import Renderer
 from .scene import LabelledScene
+from .terrain import MATERIAL_IDS
+from .texture_bank import GroundTexture, choose_for_materials
 
 SPLITS = ("train", "test", "representative")
 VIEW_TRIES = 20  # camera draws per image before the one that saw most surface is kept
@@ -151,6 +153,7 @@ def build(
     opts: BuildOptions,
     command: str = "",
     workers: int = 1,
+    ground_bank: list[GroundTexture] | None = None,
 ) -> list[dict]:
     """Render `opts.count` pairs over `scenes` ((scene, number of images) pairs) into `out`.
 
@@ -166,7 +169,8 @@ def build(
     index = 0
     for scene, n in scenes:
         global _JOB
-        _JOB = (Renderer(scene.mesh, texture_seed=opts.seed), scene, opts, out)
+        ground = choose_for_materials(ground_bank, (opts.seed, index), MATERIAL_IDS) if ground_bank else None
+        _JOB = (Renderer(scene.mesh, texture_seed=opts.seed, ground=ground), scene, opts, out)
         ids = range(index, index + n)
         if workers > 1 and n > 1:
             # Forked workers share the built scene copy-on-write; results are per-index seeded.
@@ -187,7 +191,7 @@ def build(
                 sheet.append((cv2.imread(str(out / row["image"]), 0), cv2.imread(str(out / row["mask"]), 0)))
         index += n
     _write_index(out, rows)
-    _write_meta(out, rows, opts, command)
+    _write_meta(out, rows, opts, command, [t.source for t in ground_bank or []])
     if sheet:
         cv2.imwrite(str(out / "contact_sheet.png"), contact_sheet(sheet))
     return rows
@@ -201,7 +205,7 @@ def _write_index(out: Path, rows: list[dict]) -> None:
             writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
 
 
-def _write_meta(out: Path, rows: list[dict], opts: BuildOptions, command: str) -> None:
+def _write_meta(out: Path, rows: list[dict], opts: BuildOptions, command: str, textures: list[str]) -> None:
     counts = {s: sum(r["split"] == s for r in rows) for s in SPLITS}
     meta = {
         "count": len(rows),
@@ -211,6 +215,7 @@ def _write_meta(out: Path, rows: list[dict], opts: BuildOptions, command: str) -
         "image": "8-bit gray PNG",
         "below_min_hit_fraction": sum(r["hit_fraction"] < opts.min_hit_fraction for r in rows),
         "options": asdict(opts),
+        "real_textures": textures,
         "command": command,
     }
     (out / "dataset.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")

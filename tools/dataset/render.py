@@ -14,6 +14,7 @@ from embreex.mesh_construction import TriangleMesh
 from .camera import Camera
 from .mesh import SurfaceMesh
 from .terrain import MATERIAL_IDS, TEXTURE_AMPLITUDE, WATER_MATERIALS
+from .texture_bank import GroundTexture, sample_wrapped
 
 SKY = np.array([0.78, 0.80, 0.83], dtype=np.float32)
 TEXTURE_TILE_M = (1.7, 13.0)  # periods of the fine and coarse detail textures
@@ -59,7 +60,10 @@ class View:
 class Renderer:
     """Holds one embree scene for a mesh; build once, render many views (the expensive part is here)."""
 
-    def __init__(self, mesh: SurfaceMesh, texture_seed: int = 0) -> None:
+    def __init__(
+        self, mesh: SurfaceMesh, texture_seed: int = 0, ground: dict[int, GroundTexture] | None = None
+    ) -> None:
+        """`ground`: material id -> a real detail texture worn instead of the fine noise (texture_bank)."""
         if mesh.safety is None:
             raise ValueError("mesh has no safety label: run labels.label_mesh first")
         self.mesh = mesh
@@ -72,6 +76,7 @@ class Renderer:
         rng = np.random.default_rng(texture_seed)
         self._textures = [_tile_texture(rng, 256) for _ in TEXTURE_TILE_M]
         self._glint = _tile_texture(np.random.default_rng([texture_seed, 99]), 512)
+        self._ground = dict(ground or {})
         self._rays: dict[tuple, np.ndarray] = {}
         self._top = float(mesh.vertices[:, 2].max()) + 100.0
         # embree builds its BVH on the first query: do it now, before any fork to worker processes.
@@ -157,11 +162,23 @@ class Renderer:
         mat = self.mesh.material[faces[:, 0]]
         amp = np.where(mat >= 0, TEXTURE_AMPLITUDE[np.maximum(mat, 0)], 0.0)
         detail = np.zeros(len(points), dtype=np.float32)
+        layers = []
         for tex, period in zip(self._textures, TEXTURE_TILE_M, strict=True):
             n = tex.shape[0]
             ij = np.floor(points[:, :2] / period * n).astype(np.int64) % n
-            detail += tex[ij[:, 1], ij[:, 0]]
-        return 1.0 + amp * detail * 0.5
+            layers.append(tex[ij[:, 1], ij[:, 0]])
+            detail += layers[-1]
+        if not self._ground:
+            return 1.0 + amp * detail * 0.5
+        # ground materials wear a real texture instead of the fine noise (the coarse one stays)
+        out = 1.0 + amp * detail * 0.5
+        for mid, real in self._ground.items():
+            sel = np.flatnonzero(mat == mid)
+            if len(sel):
+                xy = points[sel, :2] / real.metres_per_texel
+                fine = sample_wrapped(real.detail, xy[:, 0], -xy[:, 1])
+                out[sel] = 1.0 + amp[sel] * layers[1][sel] * 0.5 + fine
+        return out
 
     def _glints(self, points: np.ndarray, faces: np.ndarray, hit: np.ndarray, amount: float) -> np.ndarray:
         """Specular sparkles on water (added light): the brightest texels of a fine world-anchored

@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
+
 from ..augment import AugmentOptions
 from ..camera import CameraOptions
-from .common import add_camera_args, add_scene_args, command_line, scene_plan
+from .common import REAL_DATA, add_camera_args, add_scene_args, command_line, scene_plan
 
 DESCRIPTION = None  # the --help text is the options alone
 
@@ -34,6 +36,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-height", type=float, default=5.0, help="camera height above the aimed point, m")
     p.add_argument("--max-height", type=float, default=45.0, help="camera height above the aimed point, m")
     p.add_argument("--max-deflection", type=float, default=45.0, help="largest angle from nadir, degrees")
+    p.add_argument(
+        "--real-textures",
+        nargs="+",
+        type=Path,
+        default=None,
+        metavar="LABELS",
+        help="procedural terrain: ground materials wear detail cut from the safe ground of these "
+        "train-split label files or folders (tools/realdata/labels; validation files are skipped "
+        "in a folder, refused when named)",
+    )
+    p.add_argument(
+        "--texture-root",
+        type=Path,
+        default=REAL_DATA,
+        help="folder the --real-textures label files' image paths are relative to",
+    )
     p.add_argument("--no-augment", action="store_true", help="no brightness/contrast/blur/noise augmentation")
     p.add_argument("--workers", type=int, default=2, help="render processes (the scene is shared by fork)")
     p.add_argument(
@@ -57,6 +75,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     add_camera_args(p, 512, 512)
     add_scene_args(p)
+
+
+def real_texture_bank(items: list[Path], root: Path, seed: int) -> list:
+    """The texture bank of --real-textures: named files as given, folders' train-split files."""
+    from ..ortho import load_labels
+    from ..texture_bank import cut_textures
+
+    files: list[Path] = []
+    for item in items:
+        if item.is_dir():
+            files.extend(f for f in sorted(item.glob("*.json")) if load_labels(f, root).split == "train")
+        elif item.is_file():
+            files.append(item)
+        else:
+            raise ValueError(f"--real-textures {item}: no such label file or folder")
+    if not files:
+        raise ValueError(f"--real-textures {' '.join(map(str, items))}: no train-split label file")
+    return cut_textures(files, root, np.random.default_rng([seed, 55]))
 
 
 def main(args: argparse.Namespace) -> int:
@@ -87,8 +123,9 @@ def main(args: argparse.Namespace) -> int:
         camera_effects=args.camera_effects,
         min_hit_fraction=args.min_hit_fraction,
     )
+    bank = real_texture_bank(args.real_textures, args.texture_root, args.seed) if args.real_textures else None
     plan = scene_plan(args, args.count, args.images_per_scene)
-    rows = build(args.out, plan, opts, command_line(), args.workers)
+    rows = build(args.out, plan, opts, command_line(), args.workers, bank)
     safe = sum(r["safe_fraction"] for r in rows) / len(rows)
     short = sum(r["hit_fraction"] < args.min_hit_fraction for r in rows)
     note = f"; {short} saw less surface than --min-hit-fraction (index.csv hit_fraction)" if short else ""
