@@ -147,3 +147,17 @@ def test_real_survey_colours_line_up_with_its_classes() -> None:
     assert green_gap(cloud) > 0.1
     moved = PointCloud(cloud.xyz + np.array([20.0, 0.0, 0.0]), classification=cloud.classification)
     assert green_gap(moved) < 0.03
+
+
+def test_reading_a_geotiff_prints_no_opencv_tag_warnings(tmp_path: Path, capfd) -> None:
+    """OpenCV warns about every GeoTIFF tag it does not know (a screenful per photo in a build's
+    output); reading the pixels keeps it quiet and restores OpenCV's log level afterwards."""
+    import cv2
+
+    from tools.dataset.ortho import read_rgb
+
+    path = write_geotiff(tmp_path / "o.tif", coded_pixels())
+    before = cv2.utils.logging.getLogLevel()
+    rgb = read_rgb(path)
+    assert rgb.shape == (H, W, 3) and cv2.utils.logging.getLogLevel() == before
+    assert "TIFF" not in capfd.readouterr().err

@@ -137,7 +137,12 @@ def label_raster(regions: tuple[Region, ...], shape: tuple[int, int]) -> np.ndar
 
 def read_rgb(path: Path) -> np.ndarray:
     """An image file as float32 RGB in [0, 1]."""
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # GeoTIFF tags are not OpenCV's
+    try:
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    finally:
+        cv2.utils.logging.setLogLevel(level)
     if bgr is None:
         raise LabelError(f"{path}: OpenCV cannot read this image")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
