@@ -13,7 +13,9 @@ import pytest
 
 from tools.dataset.__main__ import main
 from tools.dataset.camera import CameraOptions, camera_from_target
+from tools.dataset.ortho import load_labels
 from tools.dataset.render import Lighting, Renderer
+from tools.dataset.sampling import bilinear
 from tools.dataset.terrain import MATERIAL_IDS
 from tools.dataset.texture_bank import (
     GROUND_MATERIALS,
@@ -21,7 +23,6 @@ from tools.dataset.texture_bank import (
     cut_textures,
     local_contrast,
     make_periodic,
-    sample_wrapped,
 )
 
 SAFE_BOX = (30, 20, 330, 260)  # x0, y0, x1, y1 of the safe rectangle, pixels
@@ -48,7 +49,7 @@ def write_label(tmp: Path, split: str = "train", name: str = "scene-a") -> Path:
 
 
 def test_patches_lie_inside_the_safe_ground_of_train_images(tmp_path: Path) -> None:
-    bank = cut_textures([write_label(tmp_path)], tmp_path, np.random.default_rng(0), per_image=5)
+    bank = cut_textures([load_labels(write_label(tmp_path), tmp_path)], np.random.default_rng(0), per_image=5)
     assert len(bank) == 5
     for tex in bank:
         r0, c0 = (int(v) for v in tex.source.split("@")[1].split(","))
@@ -58,7 +59,9 @@ def test_patches_lie_inside_the_safe_ground_of_train_images(tmp_path: Path) -> N
         assert tex.metres_per_texel == 0.05 and tex.period_m == pytest.approx(n * 0.05)
         assert abs(float(tex.detail.mean())) < 0.05 and tex.detail.std() > 0.1  # stripes, no brightness
     with pytest.raises(ValueError, match="a validation image; real textures come from train images only"):
-        cut_textures([write_label(tmp_path, "validation", "scene-v")], tmp_path, np.random.default_rng(0))
+        cut_textures(
+            [load_labels(write_label(tmp_path, "validation", "scene-v"), tmp_path)], np.random.default_rng(0)
+        )
 
 
 def test_local_contrast_ignores_brightness() -> None:
@@ -85,12 +88,12 @@ def test_a_periodic_patch_has_no_seam_and_keeps_its_contrast() -> None:
     assert 0.8 < make_periodic(noise).std() / noise.std() < 1.2
     # sampling wraps: one period further is the same value
     u, v = rng.uniform(0, n, 50), rng.uniform(0, n, 50)
-    again = sample_wrapped(periodic, u + n, v - n)
-    np.testing.assert_allclose(sample_wrapped(periodic, u, v), again, atol=1e-5)
+    again = bilinear(periodic, u + n, v - n, wrap=True)
+    np.testing.assert_allclose(bilinear(periodic, u, v, wrap=True), again, atol=1e-5)
 
 
 def test_real_textures_change_the_ground_not_the_labels(small_scene, tmp_path: Path) -> None:
-    bank = cut_textures([write_label(tmp_path)], tmp_path, np.random.default_rng(0))
+    bank = cut_textures([load_labels(write_label(tmp_path), tmp_path)], np.random.default_rng(0))
     ground = choose_for_materials(bank, (0, 0), MATERIAL_IDS)
     assert set(ground) == {MATERIAL_IDS[m] for m in GROUND_MATERIALS}
     assert choose_for_materials(bank, (0, 0), MATERIAL_IDS).keys() == ground.keys()

@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from .render import Lighting
+from .render import LUMA, Lighting
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,7 @@ def random_gray(rgb: np.ndarray, rng: np.random.Generator, opts: CameraEffects) 
     """RGB in [0, 1] to one channel with weights a camera, a filter or a conversion might use."""
     u = rng.random()
     if u < opts.luma_prob:
-        w = np.array([0.2989, 0.5870, 0.1140])
+        w = LUMA
     elif u < opts.luma_prob + opts.single_channel_prob:
         w = np.eye(3)[rng.integers(3)]
     else:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .sampling import bilinear
 from .survey import PointCloud, geotiff_metres_per_unit
 
 MODEL_PIXEL_SCALE = 33550
@@ -157,20 +158,6 @@ def colour_from_ortho(cloud: PointCloud, path: Path) -> PointCloud:
         classification=keep(cloud.classification),
         faces=None if cloud.faces is None else _faces_within(cloud.faces, inside),
     )
-
-
-def bilinear(image: np.ndarray, col: np.ndarray, row: np.ndarray) -> np.ndarray:
-    """(N, C) bilinear samples of an (H, W, C) image at continuous pixel coordinates (edges clamped)."""
-    h, w = image.shape[:2]
-    c = np.clip(col, 0.0, w - 1.0)
-    r = np.clip(row, 0.0, h - 1.0)
-    c0 = np.minimum(np.floor(c).astype(np.int64), max(w - 2, 0))
-    r0 = np.minimum(np.floor(r).astype(np.int64), max(h - 2, 0))
-    c1, r1 = np.minimum(c0 + 1, w - 1), np.minimum(r0 + 1, h - 1)
-    fc, fr = (c - c0)[:, None], (r - r0)[:, None]
-    top = image[r0, c0] * (1 - fc) + image[r0, c1] * fc
-    bottom = image[r1, c0] * (1 - fc) + image[r1, c1] * fc
-    return (top * (1 - fr) + bottom * fr).astype(np.float32)
 
 
 def _faces_within(faces: np.ndarray, keep: np.ndarray) -> np.ndarray:

@@ -13,10 +13,12 @@ from embreex.mesh_construction import TriangleMesh
 
 from .camera import Camera
 from .mesh import SurfaceMesh
+from .sampling import bilinear
 from .terrain import MATERIAL_IDS, TEXTURE_AMPLITUDE, WATER_MATERIALS
-from .texture_bank import GroundTexture, sample_wrapped
+from .texture_bank import GroundTexture
 
 SKY = np.array([0.78, 0.80, 0.83], dtype=np.float32)
+LUMA = np.array([0.2989, 0.5870, 0.1140], dtype=np.float32)  # the weights tf.image.rgb_to_grayscale uses
 TEXTURE_TILE_M = (1.7, 13.0)  # periods of the fine and coarse detail textures
 GLINT_TILE_M = (5.3, 37.0)  # periods of the sun-glint texture (1 cm texels) and of its patchiness
 WATER_IDS = np.array([MATERIAL_IDS[m] for m in WATER_MATERIALS])
@@ -54,7 +56,7 @@ class View:
 
     def gray(self) -> np.ndarray:
         """Luma in [0, 1] with the weights tf.image.rgb_to_grayscale uses."""
-        return self.color @ np.array([0.2989, 0.5870, 0.1140], dtype=np.float32)
+        return self.color @ LUMA
 
 
 class Renderer:
@@ -161,23 +163,16 @@ class Renderer:
         """World-anchored texture (multiplicative) for procedural materials; 1 for survey colors."""
         mat = self.mesh.material[faces[:, 0]]
         amp = np.where(mat >= 0, TEXTURE_AMPLITUDE[np.maximum(mat, 0)], 0.0)
-        detail = np.zeros(len(points), dtype=np.float32)
-        layers = []
-        for tex, period in zip(self._textures, TEXTURE_TILE_M, strict=True):
-            n = tex.shape[0]
-            ij = np.floor(points[:, :2] / period * n).astype(np.int64) % n
-            layers.append(tex[ij[:, 1], ij[:, 0]])
-            detail += layers[-1]
-        if not self._ground:
-            return 1.0 + amp * detail * 0.5
+        textures = zip(self._textures, TEXTURE_TILE_M, strict=True)
+        fine, coarse = (_tiled(tex, points[:, :2] / period) for tex, period in textures)
+        out = 1.0 + amp * (fine + coarse) * 0.5
         # ground materials wear a real texture instead of the fine noise (the coarse one stays)
-        out = 1.0 + amp * detail * 0.5
         for mid, real in self._ground.items():
             sel = np.flatnonzero(mat == mid)
             if len(sel):
                 xy = points[sel, :2] / real.metres_per_texel
-                fine = sample_wrapped(real.detail, xy[:, 0], -xy[:, 1])
-                out[sel] = 1.0 + amp[sel] * layers[1][sel] * 0.5 + fine
+                real_fine = bilinear(real.detail, xy[:, 0], -xy[:, 1], wrap=True)
+                out[sel] = 1.0 + amp[sel] * coarse[sel] * 0.5 + real_fine
         return out
 
     def _glints(self, points: np.ndarray, faces: np.ndarray, hit: np.ndarray, amount: float) -> np.ndarray:
@@ -224,6 +219,13 @@ def _rotate(vectors: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     out += vectors[:, 1:2] * r[:, 1]
     out += vectors[:, 2:3] * r[:, 2]
     return out
+
+
+def _tiled(tex: np.ndarray, tiles: np.ndarray) -> np.ndarray:
+    """Nearest texel of a square tiling texture at positions measured in tiles (x, y)."""
+    n = tex.shape[0]
+    ij = np.floor(tiles * n).astype(np.int64) % n
+    return tex[ij[:, 1], ij[:, 0]]
 
 
 def _tile_texture(rng: np.random.Generator, n: int) -> np.ndarray:

@@ -17,10 +17,13 @@ Validation images are refused: their scenes must never reach training.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:
+    from .ortho import OrthoLabels
 
 GROUND_MATERIALS = ("grass", "dirt", "gravel", "asphalt", "concrete", "moss")
 PATCH_SIZES = (256, 192, 128, 96, 64)  # texels; the largest that fits inside the safe ground is cut
@@ -60,23 +63,25 @@ def local_contrast(gray: np.ndarray, sigma_px: float) -> np.ndarray:
 
 
 def cut_textures(
-    label_files: list[Path], data_root: Path, rng: np.random.Generator, per_image: int = 3
+    images: list[OrthoLabels], rng: np.random.Generator, per_image: int = 3
 ) -> list[GroundTexture]:
-    """Up to `per_image` square detail patches from the safe ground of each train-split label file.
+    """Up to `per_image` square detail patches from the safe ground of each train-split labelled image.
 
-    ValueError for a validation label file (its scene must stay out of training) or when no image
-    has a safe square of even the smallest patch size.
+    ValueError for a validation image (its scene must stay out of training) or when no image has a
+    safe square of even the smallest patch size.
     """
-    from .ortho import label_raster, load_labels, no_data, read_rgb  # ortho imports render, render this
+    from .ortho import label_raster, no_data, read_rgb  # ortho imports render, render this module
+    from .render import LUMA
 
     out: list[GroundTexture] = []
-    for path in label_files:
-        labels = load_labels(path, data_root)
+    for labels in images:
         if labels.split != "train":
-            raise ValueError(f"{path}: a {labels.split} image; real textures come from train images only")
+            raise ValueError(
+                f"{labels.path}: a {labels.split} image; real textures come from train images only"
+            )
         rgb = read_rgb(labels.image)
         safe = (label_raster(labels.regions, rgb.shape[:2]) > 0) & ~no_data(rgb)
-        gray = rgb @ np.array([0.2989, 0.5870, 0.1140], dtype=np.float32)
+        gray = rgb @ LUMA
         for size in PATCH_SIZES:
             # centres whose whole size x size square is safe ground
             kernel = np.ones((size, size), np.uint8)
@@ -93,20 +98,8 @@ def cut_textures(
             detail = local_contrast(patch, sigma_px=size / 8.0)
             out.append(GroundTexture(make_periodic(detail), labels.gsd_m, f"{labels.scene}@{r0},{c0}"))
     if not out:
-        raise ValueError(f"no safe square of {PATCH_SIZES[-1]} px in any of {len(label_files)} label files")
+        raise ValueError(f"no safe square of {PATCH_SIZES[-1]} px in any of {len(images)} label files")
     return out
-
-
-def sample_wrapped(tex: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Bilinear samples of a tiling texture at texel coordinates (u along columns, v along rows)."""
-    n_r, n_c = tex.shape
-    u0, v0 = np.floor(u), np.floor(v)
-    fu, fv = (u - u0).astype(np.float32), (v - v0).astype(np.float32)
-    c0, r0 = u0.astype(np.int64) % n_c, v0.astype(np.int64) % n_r
-    c1, r1 = (c0 + 1) % n_c, (r0 + 1) % n_r
-    top = tex[r0, c0] * (1 - fu) + tex[r0, c1] * fu
-    bottom = tex[r1, c0] * (1 - fu) + tex[r1, c1] * fu
-    return top * (1 - fv) + bottom * fv
 
 
 def choose_for_materials(

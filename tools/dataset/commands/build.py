@@ -82,17 +82,18 @@ def real_texture_bank(items: list[Path], root: Path, seed: int) -> list:
     from ..ortho import load_labels
     from ..texture_bank import cut_textures
 
-    files: list[Path] = []
+    images = []
     for item in items:
         if item.is_dir():
-            files.extend(f for f in sorted(item.glob("*.json")) if load_labels(f, root).split == "train")
+            found = [load_labels(f, root) for f in sorted(item.glob("*.json"))]
+            images.extend(x for x in found if x.split == "train")
         elif item.is_file():
-            files.append(item)
+            images.append(load_labels(item, root))
         else:
             raise ValueError(f"--real-textures {item}: no such label file or folder")
-    if not files:
+    if not images:
         raise ValueError(f"--real-textures {' '.join(map(str, items))}: no train-split label file")
-    return cut_textures(files, root, np.random.default_rng([seed, 55]))
+    return cut_textures(images, np.random.default_rng([seed, 55]))
 
 
 def main(args: argparse.Namespace) -> int:
