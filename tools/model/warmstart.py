@@ -7,6 +7,10 @@ order its weights (int8 per channel, dequantized: `scale * (q - zero_point)`) an
 `input_scale * weight_scale`). The conversion's range equalization is float-exact (positive
 per-channel scales commute with the fixed-alpha PReLU), so the recovered network computes the
 converted function up to rounding. The Keras model is checked against the .tflite on one input.
+
+`--widen M` writes the same function in a network M times as wide (`tools/model/widen.py`), to
+fine-tune with more capacity: `train --preset P --width-multiplier M --init-from START.keras`.
+`--width-multiplier W` recovers a network that was trained W times as wide (a widened one, to train on).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from payload.model.graph import Tensor
 from payload.model.reader import load_model
 from tools.model.build import spec_from_args
 from tools.model.unet import PRESETS, build_unet
+from tools.model.widen import widen_into
 
 
 def _dequantize(tensor: Tensor) -> np.ndarray:
@@ -56,18 +61,27 @@ def recovered_weights(tflite: Path) -> list[tuple[str, np.ndarray, np.ndarray]]:
     return out
 
 
-def warm_model(tflite: Path, preset: str = "paper", alpha: float | None = 0.1) -> Any:
-    """A Keras U-Net of `preset` carrying the .tflite's recovered weights."""
-    args = argparse.Namespace(width_multiplier=1.0, bridge=None, head=None, alpha=alpha)
-    model = build_unet(spec_from_args(preset, args))
+def _spec_args(alpha: float | None, width_multiplier: float = 1.0) -> argparse.Namespace:
+    return argparse.Namespace(width_multiplier=width_multiplier, bridge=None, head=None, alpha=alpha)
+
+
+def warm_model(
+    tflite: Path, preset: str = "paper", alpha: float | None = 0.1, width_multiplier: float = 1.0
+) -> Any:
+    """A Keras U-Net of `preset` (at `width_multiplier`) carrying the .tflite's recovered weights."""
+    model = build_unet(spec_from_args(preset, _spec_args(alpha, width_multiplier)))
     layers = [ly for ly in model.layers if type(ly).__name__ in ("Conv2D", "Conv2DTranspose")]
     weights = recovered_weights(tflite)
     if len(layers) != len(weights):
         raise ValueError(f"{tflite}: {len(weights)} convolutions, the {preset} preset has {len(layers)}")
+    wide = f" x{width_multiplier:g}" if width_multiplier != 1.0 else ""
     for layer, (kind, kernel, bias) in zip(layers, weights, strict=True):
         want = "Conv2DTranspose" if kind == "TRANSPOSE_CONV" else "Conv2D"
         if type(layer).__name__ != want or tuple(layer.kernel.shape) != kernel.shape:
-            raise ValueError(f"{tflite}: {kind} {kernel.shape} does not fit layer {layer.name}")
+            raise ValueError(
+                f"{tflite}: {kind} {kernel.shape} does not fit layer {layer.name} of {preset}{wide}"
+                " (give the network's --width-multiplier)"
+            )
         layer.set_weights([kernel, bias])
     return model
 
@@ -78,12 +92,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="Keras model to write (.keras)")
     p.add_argument("--preset", choices=list(PRESETS), default="paper")
     p.add_argument("--alpha", type=float, default=0.1, help="the fixed PReLU alpha it was trained with")
+    p.add_argument(
+        "--width-multiplier",
+        type=float,
+        default=1.0,
+        help="the .tflite's width multiplier (as trained: `train --width-multiplier`)",
+    )
+    p.add_argument(
+        "--widen",
+        type=float,
+        default=1.0,
+        metavar="M",
+        help="write the same function in a network M times as wide (train it with --width-multiplier"
+        " M times the .tflite's)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the added channels' random weights")
 
 
 def main(args: argparse.Namespace) -> int:
     """Write the warm-start Keras model; 2 with one line when the .tflite does not fit the preset."""
     try:
-        model = warm_model(args.model, args.preset, args.alpha)
+        if args.widen < 1.0:
+            raise ValueError(f"--widen {args.widen} must be >= 1")
+        if args.width_multiplier <= 0.0:
+            raise ValueError(f"--width-multiplier {args.width_multiplier} must be > 0")
+        model = warm_model(args.model, args.preset, args.alpha, args.width_multiplier)
+        if args.widen != 1.0:
+            spec = spec_from_args(args.preset, _spec_args(args.alpha, args.width_multiplier * args.widen))
+            model = widen_into(model, build_unet(spec), seed=args.seed)
     except (ValueError, OSError, PayloadError) as exc:
         print(f"warmstart: error: {exc}", file=sys.stderr)
         return 2
