@@ -95,3 +95,10 @@ def test_a_wide_model_is_recovered_at_its_width(tmp_path: Path, capsys: pytest.C
     assert "--width-multiplier" in capsys.readouterr().err
     assert model_main([*args, "--width-multiplier", "1.5"]) == 0
     assert (tmp_path / "x.keras").is_file()
+
+
+def test_an_unwritable_output_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "missing" / "x.keras"
+    assert model_main(["warmstart", str(SHIPPED), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("warmstart: error:") and err.count("\n") == 1 and "Traceback" not in err

@@ -27,7 +27,7 @@ from payload.model.graph import Tensor
 from payload.model.reader import load_model
 from tools.model.build import spec_from_args
 from tools.model.unet import PRESETS, build_unet
-from tools.model.widen import widen_into
+from tools.model.widen import CONVS, widen_into
 
 
 def _dequantize(tensor: Tensor) -> np.ndarray:
@@ -70,7 +70,7 @@ def warm_model(
 ) -> Any:
     """A Keras U-Net of `preset` (at `width_multiplier`) carrying the .tflite's recovered weights."""
     model = build_unet(spec_from_args(preset, _spec_args(alpha, width_multiplier)))
-    layers = [ly for ly in model.layers if type(ly).__name__ in ("Conv2D", "Conv2DTranspose")]
+    layers = [ly for ly in model.layers if type(ly).__name__ in CONVS]
     weights = recovered_weights(tflite)
     if len(layers) != len(weights):
         raise ValueError(f"{tflite}: {len(weights)} convolutions, the {preset} preset has {len(layers)}")
@@ -120,9 +120,9 @@ def main(args: argparse.Namespace) -> int:
         if args.widen != 1.0:
             spec = spec_from_args(args.preset, _spec_args(args.alpha, args.width_multiplier * args.widen))
             model = widen_into(model, build_unet(spec), seed=args.seed)
+        model.save(args.out)
     except (ValueError, OSError, PayloadError) as exc:
         print(f"warmstart: error: {exc}", file=sys.stderr)
         return 2
-    model.save(args.out)
     print(f"wrote {args.out}")
     return 0

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-_CONVS = ("Conv2D", "Conv2DTranspose")
+CONVS = ("Conv2D", "Conv2DTranspose")
 _PER_CHANNEL = ("PReLU", "MaxPooling2D", "Dropout")
 
 
@@ -31,7 +31,7 @@ def _slot_maps(narrow: Any, wide: Any) -> dict[str, np.ndarray]:
     maps: dict[str, np.ndarray] = {}
     for layer in narrow.layers:
         kind = type(layer).__name__
-        if kind == "InputLayer" or kind in _CONVS:
+        if kind == "InputLayer" or kind in CONVS:
             maps[layer.name] = np.arange(int(layer.output.shape[-1]))
         elif kind in _PER_CHANNEL:
             maps[layer.name] = maps[_sources(layer)[0]]
@@ -53,7 +53,7 @@ def widen_into(narrow: Any, wide: Any, *, seed: int = 0, noise: float = 0.1) -> 
     maps = _slot_maps(narrow, wide)
     for layer in narrow.layers:
         kind = type(layer).__name__
-        if kind not in _CONVS:
+        if kind not in CONVS:
             continue
         target = wide.get_layer(layer.name)
         kernel, bias = (np.asarray(w) for w in layer.get_weights())
