@@ -1,4 +1,4 @@
-"""`python -m tools.model build|train|convert|compile|warmstart|accuracy ...` (each with --help)."""
+"""`python -m tools.model build|train|convert|compile|warmstart|average|accuracy ...` (each with --help)."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ VERBS = {
     "convert": "full-integer .tflite + .json from a .keras model, with checks",
     "compile": "run edgetpu_compiler to make the *_edgetpu.tflite twin",
     "warmstart": "a .keras model with the float weights of a full-integer .tflite (to fine-tune it)",
+    "average": "the weight average of two .keras models of one run (a fine-tune and its start)",
     "accuracy": "a converted model's pixel accuracy on each data set's test split",
 }
 

@@ -11,11 +11,18 @@ converted function up to rounding. The Keras model is checked against the .tflit
 `--widen M` writes the same function in a network M times as wide (`tools/model/widen.py`), to
 fine-tune with more capacity: `train --preset P --width-multiplier M --init-from START.keras`.
 `--width-multiplier W` recovers a network that was trained W times as wide (a widened one, to train on).
+`--unequalize` divides the equalization back out with the factors recorded in the metadata beside
+the .tflite (`extra.concat_range_equalization`): the weights as they were trained, not only the same
+function, which is what a weight average with another model of the same run needs (`average`).
+`--rebalance` puts each decoder stage's transpose conv and its conv1 back at a fresh network's
+relative sizes (`equalize.balance_factors`; the same function): rounds of convert + warm start pile
+the equalization factors up, and a fine-tune then trains those layers at very different paces.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -26,6 +33,7 @@ from payload.errors import PayloadError
 from payload.model.graph import Tensor
 from payload.model.reader import load_model
 from tools.model.build import spec_from_args
+from tools.model.equalize import balance_factors, rescale_stage, undo_equalization
 from tools.model.unet import PRESETS, build_unet
 from tools.model.widen import CONVS, widen_into
 
@@ -86,6 +94,19 @@ def warm_model(
     return model
 
 
+def equalization_factors(tflite: Path) -> dict[str, float]:
+    """The range equalization factors recorded in the metadata beside `tflite` ({} when none ran)."""
+    meta = tflite.with_suffix(".json")
+    try:
+        extra = json.loads(meta.read_text()).get("extra", {})
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{meta}: cannot read the equalization factors ({exc})") from exc
+    factors = extra.get("concat_range_equalization") or {}
+    if not isinstance(factors, dict) or not all(float(k) > 0 for k in factors.values()):
+        raise ValueError(f"{meta}: extra.concat_range_equalization is not a map of positive factors")
+    return {str(tag): float(k) for tag, k in factors.items()}
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The verb's options."""
     p.add_argument("model", type=Path, help="full-integer .tflite of the same preset")
@@ -107,6 +128,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         " M times the .tflite's)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the added channels' random weights")
+    p.add_argument(
+        "--unequalize",
+        action="store_true",
+        help="undo the conversion's range equalization (factors from the .json beside the .tflite):"
+        " the trained weights themselves, for `average`",
+    )
+    p.add_argument(
+        "--rebalance",
+        action="store_true",
+        help="give each decoder stage's transpose conv and conv1 a fresh network's relative sizes"
+        " (same function; for a fine-tune of a model that went through several conversions)",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -117,9 +150,16 @@ def main(args: argparse.Namespace) -> int:
         if args.width_multiplier <= 0.0:
             raise ValueError(f"--width-multiplier {args.width_multiplier} must be > 0")
         model = warm_model(args.model, args.preset, args.alpha, args.width_multiplier)
+        if args.unequalize:
+            undo_equalization(model, equalization_factors(args.model))
         if args.widen != 1.0:
             spec = spec_from_args(args.preset, _spec_args(args.alpha, args.width_multiplier * args.widen))
             model = widen_into(model, build_unet(spec), seed=args.seed)
+        if args.rebalance:
+            wm = args.width_multiplier * args.widen
+            fresh = build_unet(spec_from_args(args.preset, _spec_args(args.alpha, wm)), seed=args.seed)
+            for tag, k in balance_factors(model, fresh).items():
+                rescale_stage(model, tag, k)
         model.save(args.out)
     except (ValueError, OSError, PayloadError) as exc:
         print(f"warmstart: error: {exc}", file=sys.stderr)
