@@ -138,6 +138,7 @@ def test_videos_with_an_empty_or_foreign_sites_file_is_one_line(tmp_path: Path, 
     [
         (["--dry", "1.5"], "--dry must be a chance between 0 and 1"),
         (["--yards", "-1"], "--yards must be 0 or more"),
+        (["--houses", "-1"], "--houses must be 0 or more"),
         (["--rivers", "-2"], "--rivers must be 0 or more"),
         (["--glints", "-0.1"], "--glints must be a share between 0 and 1"),
     ],

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -139,3 +140,34 @@ def test_a_yard_is_level_concrete_labelled_safe_with_parked_vehicles_unsafe() ->
     vehicle = mat == MATERIAL_IDS["vehicle"]
     assert vehicle.sum() >= 8 and not safe[vehicle].any()
     assert not mesh.override[mat == MATERIAL_IDS["concrete"]].any()  # unsafe only by geometry
+
+
+def test_no_houses_leave_the_world_as_it_was() -> None:
+    """`houses=0` (the default) draws nothing: every earlier seed's world is unchanged."""
+    small = TerrainOptions(size_m=40.0, spacing_m=0.5, yards=1)
+    a = generate_terrain(4, small)
+    b = generate_terrain(4, TerrainOptions(size_m=40.0, spacing_m=0.5, yards=1, houses=0))
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    np.testing.assert_array_equal(a.colors, b.colors)
+    assert not (a.material == MATERIAL_IDS["roof"]).any()
+
+
+def test_houses_are_raised_roofs_labelled_unsafe_even_where_flat() -> None:
+    """A roof stands 2.5 m or more above the ground round its house, every roof cell carries the
+    unsafe override (a flat roof is level, so geometry alone would call it safe), and grass away
+    from the houses is mostly safe, as in any world."""
+    opts = TerrainOptions(size_m=128.0, spacing_m=0.25, houses=4)
+    scene = procedural_scene(11, opts, LabelOptions(), FeatureOptions())
+    mesh = scene.mesh
+    n = round(128 / 0.25) + 1
+    mat = mesh.material[: n * n].reshape(n, n)
+    roof = mat == MATERIAL_IDS["roof"]
+    assert roof.sum() * 0.25**2 > 3 * 40.0  # at least three houses of 40 m2 or more fit
+    z = mesh.vertices[: n * n, 2].reshape(n, n)
+    ring = cv2.dilate(roof.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool) & ~roof
+    assert np.median(z[roof]) - np.median(z[ring]) > 2.5
+    assert mesh.override[: n * n][roof.ravel()].all()
+    assert not (mesh.safety[: n * n][roof.ravel()] > 0.5).any()
+    far = ~cv2.dilate(roof.astype(np.uint8), np.ones((41, 41), np.uint8)).astype(bool)
+    grass = far.ravel() & (mesh.material[: n * n] == MATERIAL_IDS["grass"])
+    assert (mesh.safety[: n * n][grass] > 0.5).mean() > 0.6  # as in a world without houses

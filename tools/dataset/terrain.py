@@ -5,7 +5,9 @@ Flat grass and dirt, a road and a runway with white markings, a raised pad with 
 tall vegetation, people, a football goal and posts, and a pond (flat: geometry calls it safe, so it
 carries the manual unsafe override). Optional looks, each from its own random stream so that worlds
 without them are unchanged: wide rivers, dry or bare ground with vehicle tracks, concrete yards with
-joints, stains and parked vehicles. Safety is NOT assigned here: labels come from geometry
+joints, stains and parked vehicles, houses (pitched or flat roofs in real roofing colours; a roof
+carries the manual unsafe override, as water does: a flat roof is level, but no place to land).
+Safety is NOT assigned here: labels come from geometry
 (features.py, labels.py), so appearance correlates with safety only as much as the geometry makes it.
 """
 
@@ -36,6 +38,7 @@ MATERIALS: dict[str, tuple[tuple[float, float, float], float, float]] = {
     "river": ((0.30, 0.28, 0.20), 0.10, 0.10),
     "concrete": ((0.55, 0.54, 0.50), 0.12, 0.12),
     "vehicle": ((0.60, 0.60, 0.62), 0.40, 0.08),
+    "roof": ((0.30, 0.30, 0.31), 0.10, 0.20),
 }
 WATER_MATERIALS = ("water", "river")
 # river water as real ones look from above (linear RGB): silty brown, green, grey-blue, dark, pale
@@ -62,6 +65,17 @@ VEHICLE_COLORS = (
     (0.55, 0.08, 0.06),
     (0.10, 0.20, 0.45),
 )
+# roofing as it looks from above (linear RGB), with the pattern it shows: dark and brown asphalt
+# shingles (courses), red clay tiles (courses), grey and pale metal (ribs), pale tar and gravel (flat)
+ROOF_LOOKS = (
+    ((0.13, 0.13, 0.14), "courses"),
+    ((0.30, 0.30, 0.31), "courses"),
+    ((0.27, 0.20, 0.14), "courses"),
+    ((0.45, 0.17, 0.10), "courses"),
+    ((0.55, 0.57, 0.58), "ribs"),
+    ((0.22, 0.27, 0.30), "ribs"),
+    ((0.62, 0.61, 0.58), "plain"),
+)
 MATERIAL_IDS = {name: i for i, name in enumerate(MATERIALS)}
 TEXTURE_AMPLITUDE = np.array([m[2] for m in MATERIALS.values()], dtype=np.float32)
 BASE_COLORS = np.array([m[0] for m in MATERIALS.values()], dtype=np.float32)
@@ -76,6 +90,7 @@ class TerrainOptions:
     rivers: int = 0  # wide rivers across the world (0: the worlds every earlier seed gave)
     dry: float = 0.0  # chance that the world's grass and dirt are dry or bare, with tracks (0: never)
     yards: int = 0  # concrete yards (flat slabs with joints, stains, parked vehicles) per world
+    houses: int = 0  # houses (pitched or flat roofs, labelled unsafe) per world
 
 
 def value_noise(rng: np.random.Generator, n: int, cells: int) -> np.ndarray:
@@ -356,6 +371,75 @@ def _yard(w: _World, rng: np.random.Generator, placed: list[tuple[float, float, 
         x += size[1] + rng.uniform(0.6, 1.5)
 
 
+def _free_rect(
+    w: _World, rng: np.random.Generator, placed: list[tuple[float, float, float]], sides: tuple[float, float]
+) -> tuple[float, float, float] | None:
+    """Centre (x, y) and enclosing radius of a rectangle with sides drawn from `sides`, clear of the
+    strips and the discs in `placed` (added to them); None when nothing fits in 200 draws."""
+    for _ in range(200):
+        a, b = rng.uniform(*sides, 2)
+        r = 0.5 * float(np.hypot(a, b))
+        cx, cy = rng.uniform(r + 3, w.size - r - 3, 2)
+        if any((cx - x) ** 2 + (cy - y) ** 2 < (r + pr + 2) ** 2 for x, y, pr in placed):
+            continue
+        if any(_line_distance(cx, cy, p0, ang) < r + half for p0, ang, half in w.strips):
+            continue
+        placed.append((cx, cy, r))
+        return float(cx), float(cy), r
+    return None
+
+
+def _house(w: _World, rng: np.random.Generator, placed: list[tuple[float, float, float]]) -> None:
+    """A house: walls 2.5-7 m high on a rotated rectangular footprint, under a gable roof (20-40
+    degrees, ridge along the long side), a hip roof, or a flat roof with a parapet and rooftop units.
+    The roof takes one of `ROOF_LOOKS`, with its courses or ribs running along the eaves; every roof
+    cell is overridden unsafe (a flat roof is level, and still no place to land). Own draws (`rng`)."""
+    spot = _free_rect(w, rng, placed, (7.0, 18.0))
+    if spot is None:
+        return
+    cx, cy, r = spot
+    length, width = sorted(rng.uniform(7.0, min(18.0, 1.4 * r), 2), reverse=True)
+    yaw = rng.uniform(0, np.pi)
+    along, across = _strip_distance(w, (cx, cy), yaw)  # along the ridge, across it
+    foot = (np.abs(along) <= length / 2) & (np.abs(across) <= width / 2)
+    if not foot.any():
+        return
+    base = float(np.min(w.h[foot]))
+    eaves = base + rng.uniform(2.5, 7.0)
+    kind = rng.choice(["gable", "hip", "flat"], p=[0.5, 0.25, 0.25])
+    pitch = np.tan(np.radians(rng.uniform(20.0, 40.0)))
+    to_eave = np.minimum(width / 2 - np.abs(across), length / 2 - np.abs(along))
+    if kind == "gable":
+        rise = (width / 2 - np.abs(across)) * pitch
+    elif kind == "hip":
+        rise = to_eave * pitch
+    else:
+        rise = np.where(to_eave < 0.3, 0.6, 0.0)  # a parapet round the edge
+    w.h[foot] = eaves + rise[foot]
+    look = ROOF_LOOKS[rng.integers(len(ROOF_LOOKS))]
+    color = np.array(look[0], dtype=np.float32) * rng.uniform(0.85, 1.15)
+    period = {"courses": rng.uniform(0.25, 0.45), "ribs": rng.uniform(0.4, 0.9), "plain": 1.0}[look[1]]
+    # courses and ribs: a periodic shade across the slope (courses) or down it (ribs)
+    coord = np.abs(across) if look[1] == "courses" else along
+    wave = 0.5 + 0.5 * np.cos(2 * np.pi * coord / period)
+    pattern = 1.0 - (0.25 if look[1] != "plain" else 0.0) * wave
+    pattern = pattern * (1.0 + 0.12 * fbm(rng, w.n, w.size, [4.0, 1.0, 0.4]))
+    if kind != "flat":  # ridge and hip lines a little darker or lighter
+        pattern = np.where(np.abs(across) < 0.2, pattern * rng.uniform(0.7, 1.3), pattern)
+    w.mat[foot] = MATERIAL_IDS["roof"]
+    w.tint[foot] = (color / np.array(MATERIALS["roof"][0], dtype=np.float32)) * pattern[foot][:, None]
+    w.override[foot] = True
+    if kind == "flat":
+        for _ in range(rng.integers(1, 4)):  # rooftop units
+            u, v = (
+                rng.uniform(-length / 2 + 1.5, length / 2 - 1.5),
+                rng.uniform(-width / 2 + 1.5, width / 2 - 1.5),
+            )
+            x, y = cx + u * np.cos(yaw) - v * np.sin(yaw), cy + u * np.sin(yaw) + v * np.cos(yaw)
+            size = (*rng.uniform(0.8, 2.0, 2), rng.uniform(0.6, 1.5))
+            w.add_box(x, y, size, "vehicle", yaw)
+
+
 def _goal_and_posts(w: _World, cx: float, cy: float, r: float) -> None:
     """A football goal (posts and crossbar, 7.3 x 2.4 m) and free-standing posts on grass."""
     rng = w.rng
@@ -440,6 +524,8 @@ def generate_terrain(seed: int, opts: TerrainOptions | None = None) -> SurfaceMe
     yards: list[tuple[float, float, float]] = []
     for k in range(opts.yards):
         _yard(w, np.random.default_rng([seed, 7937, k]), yards)
+    for k in range(opts.houses):  # own stream, after the yards: houses=0 leaves every world as it was
+        _house(w, np.random.default_rng([seed, 7949, k]), yards)
     for (x, y, r), kind in zip(_place_discs(w, len(kinds), yards), kinds, strict=False):
         PLACERS[kind](w, x, y, r)
     for _ in range(rng.integers(3, 7)):

@@ -112,6 +112,12 @@ def add_scene_args(p: argparse.ArgumentParser) -> None:
         default=0,
         help="concrete yards (flat slabs with joints and stains, parked vehicles) per procedural world",
     )
+    g.add_argument(
+        "--houses",
+        type=int,
+        default=0,
+        help="houses per procedural world (gable, hip or flat roofs in real roofing looks, labelled unsafe)",
+    )
 
 
 def add_camera_args(p: argparse.ArgumentParser, width: int, height: int) -> None:
@@ -192,12 +198,15 @@ def options(args: argparse.Namespace) -> tuple[LabelOptions, FeatureOptions, Sur
         raise ValueError(f"--dry must be a chance between 0 and 1, not {args.dry}")
     if args.yards < 0:
         raise ValueError(f"--yards must be 0 or more, not {args.yards}")
+    if args.houses < 0:
+        raise ValueError(f"--houses must be 0 or more, not {args.houses}")
     terrain = TerrainOptions(
         size_m=args.terrain_size,
         spacing_m=args.terrain_spacing,
         rivers=args.rivers,
         dry=args.dry,
         yards=args.yards,
+        houses=args.houses,
     )
     return labels, features, survey, terrain
 
