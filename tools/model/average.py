@@ -20,6 +20,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from tools.model.convert import training_sidecar
+
 
 def average_into(a: Any, b: Any, weight: float) -> Any:
     """Set `a`'s weights to (1 - weight) * a + weight * b, layer by layer; returns `a`."""
@@ -36,15 +38,11 @@ def average_into(a: Any, b: Any, weight: float) -> Any:
     return a
 
 
-def _sidecar(model_path: Path) -> Path:
-    return model_path.with_name(model_path.stem + ".train.json")  # = convert.training_sidecar
-
-
 def average_record(first: Path, second: Path, weight: float) -> dict[str, Any] | None:
     """The training record of the average of `first` and `second`, or None when neither has one."""
     records = []
     for path in (first, second):
-        side = _sidecar(path)
+        side = training_sidecar(path)
         records.append(json.loads(side.read_text()) if side.is_file() else {})
     base = records[1] or records[0]
     if not base:
@@ -77,7 +75,7 @@ def main(args: argparse.Namespace) -> int:
         average_into(models[0], models[1], args.weight).save(args.out)
         record = average_record(args.first, args.second, args.weight)
         if record is not None:
-            _sidecar(args.out).write_text(json.dumps(record, indent=2) + "\n")
+            training_sidecar(args.out).write_text(json.dumps(record, indent=2) + "\n")
     except (ValueError, OSError) as exc:
         print(f"average: error: {exc}", file=sys.stderr)
         return 2

@@ -79,7 +79,7 @@ def balance_factors(model: keras.Model, reference: keras.Model) -> dict[str, flo
 
     Why: each conversion's equalization moves scale from a stage's transpose conv into its conv1,
     and a warm start inherits it, round after round; after a few the transpose convs of the shipped
-    model are 40x smaller than at initialization and the conv1 halves 300x larger. The function is
+    model are 40-60x smaller than at initialization and the conv1 halves 130-300x larger. The function is
     the same, but Adam steps every weight by about the learning rate whatever its size, so a
     fine-tune shakes those transpose convs and leaves the conv1 halves frozen. Balanced, both train
     at the pace of a fresh network."""
@@ -96,6 +96,7 @@ def balance_factors(model: keras.Model, reference: keras.Model) -> dict[str, flo
 
 
 def rms(a: np.ndarray) -> float:
+    """Root mean square of an array: a kernel's size, whatever its shape."""
     return float(np.sqrt(np.mean(np.square(a, dtype=np.float64))))
 
 

@@ -102,9 +102,14 @@ def equalization_factors(tflite: Path) -> dict[str, float]:
     except (OSError, ValueError) as exc:
         raise ValueError(f"{meta}: cannot read the equalization factors ({exc})") from exc
     factors = extra.get("concat_range_equalization") or {}
-    if not isinstance(factors, dict) or not all(float(k) > 0 for k in factors.values()):
-        raise ValueError(f"{meta}: extra.concat_range_equalization is not a map of positive factors")
-    return {str(tag): float(k) for tag, k in factors.items()}
+    bad = f"{meta}: extra.concat_range_equalization is not a map of positive factors"
+    try:
+        out = {str(tag): float(k) for tag, k in factors.items()}
+    except (AttributeError, TypeError, ValueError) as exc:
+        raise ValueError(bad) from exc
+    if not all(k > 0 for k in out.values()):
+        raise ValueError(bad)
+    return out
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
