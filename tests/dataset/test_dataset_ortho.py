@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -130,6 +131,31 @@ def test_training_build_balances_aims_and_writes_the_build_layout(tmp_path: Path
     assert np.array_equal(a, b)  # same seed, same data
 
 
+def test_aim_at_words_aims_into_the_regions_whose_reason_names_them(tmp_path: Path, capsys) -> None:
+    """`--aim-at bush`: that share of the views is centred inside the bush polygon (pixels 50-70),
+    the rest keep the safe/unsafe balance; a label file with no such region is a one-line error."""
+    labels = load_labels(_write_scene(tmp_path), tmp_path)
+    base = OrthoBuildOptions(count=8, seed=3, size=64, max_gsd_m=0.08)
+    always = replace(base, aim_words=("BUSH",), aim_words_share=1.0)
+    rows = build_ortho(tmp_path / "all", [labels], always)
+    assert [r["aim"] for r in rows] == ["focus"] * 8
+    for r in rows:  # the aim point, back in image pixels (x = col * gsd, y = -row * gsd)
+        col, row = r["target_x"] / 0.05, -r["target_y"] / 0.05
+        assert 50 <= col <= 70 and 50 <= row <= 70, (col, row)
+    half = build_ortho(tmp_path / "half", [labels], replace(always, count=40, aim_words_share=0.5))
+    aims = [r["aim"] for r in half]
+    assert 8 <= aims.count("focus") <= 32 and aims.count("safe") >= 4
+    with pytest.raises(ValueError, match="names any of: roof"):
+        build_ortho(tmp_path / "none", [labels], replace(always, aim_words=("roof",)))
+    label = str(tmp_path / "synthetic.json")
+    argv = ["ortho", label, "--data-root", str(tmp_path), "--out", str(tmp_path / "cli")]
+    assert dataset_main([*argv, "--aim-at", "roof"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "synthetic.json" in err and "roof" in err
+    assert dataset_main([*argv, "--aim-at", "bush", "--aim-at-share", "1.5"]) == 2
+    assert "--aim-at-share" in capsys.readouterr().err
+
+
 def test_validation_flights_take_their_truth_from_the_sites(tmp_path: Path) -> None:
     sites = [
         {"name": "left", "x": 120, "y": 150, "truth": "safe", "case": "plain", "why": "labelled safe"},
@@ -201,17 +227,17 @@ def test_a_draw_without_a_usable_view_is_drawn_again_not_fatal(tmp_path: Path, m
     real = od.render_ortho_pair
     seen: list[int] = []
 
-    def flaky(scene, rng, o):
+    def flaky(scene, rng, o, focus=None):
         seen.append(1)
         if len(seen) == 2:  # the second pair's first draw
             raise ValueError("synthetic: no camera view avoids the no-data areas")
-        return real(scene, rng, o)
+        return real(scene, rng, o, focus)
 
     monkeypatch.setattr(od, "render_ortho_pair", flaky)
     rows = build_ortho(tmp_path / "out", [labels], opts)
     assert len(rows) == 4 and len(seen) == 5
 
-    def never(scene, rng, o):
+    def never(scene, rng, o, focus=None):
         raise ValueError("synthetic: no camera view avoids the no-data areas")
 
     monkeypatch.setattr(od, "render_ortho_pair", never)

@@ -135,6 +135,24 @@ def label_raster(regions: tuple[Region, ...], shape: tuple[int, int]) -> np.ndar
     return mask
 
 
+def names_any(region: Region, words: tuple[str, ...]) -> bool:
+    """Whether `region` is unsafe and its reason names one of `words` (case-insensitive)."""
+    reason = region.reason.lower()
+    return region.cls == "unsafe" and any(w.lower() in reason for w in words)
+
+
+def matching_regions(
+    regions: tuple[Region, ...], shape: tuple[int, int], words: tuple[str, ...]
+) -> np.ndarray:
+    """bool mask of the unsafe polygons whose reason names any of `words` (case-insensitive): the
+    hazards a data set is told to aim at (`--aim-at roof,house`)."""
+    mask = np.zeros(shape, dtype=np.uint8)
+    polys = [np.round(r.polygon * 16).astype(np.int32) for r in regions if names_any(r, words)]
+    if polys:
+        cv2.fillPoly(mask, polys, 1, lineType=cv2.LINE_8, shift=4)
+    return mask > 0
+
+
 def read_rgb(path: Path) -> np.ndarray:
     """An image file as float32 RGB in [0, 1]."""
     level = cv2.utils.logging.getLogLevel()

@@ -24,7 +24,7 @@ import numpy as np
 from .augment import CameraEffects, camera_effects, random_gray, to_uint8
 from .camera import Camera, CameraOptions, camera_from_target, intrinsics
 from .dataset import _write_index, assign_splits, contact_sheet
-from .ortho import OrthoLabels, OrthoScene
+from .ortho import OrthoLabels, OrthoScene, matching_regions, names_any
 from .progress import progress
 from .videos import FlightOptions, Site, _writer, flight_cameras
 
@@ -41,6 +41,8 @@ class OrthoBuildOptions:
     max_gsd_m: float = 0.3  # coarsest ground resolution drawn, m/px
     max_deflection_deg: float = 40.0
     safe_aim_share: float = 0.5  # aim at a safe pixel this often (else at an unsafe one)
+    aim_words: tuple[str, ...] = ()  # aim at unsafe regions whose reason names one of these ...
+    aim_words_share: float = 0.5  # ... this often (the rest as `safe_aim_share` says)
     max_void: float = 0.02  # views seeing more than this no-data are redrawn
     max_mirrored: float = 0.15  # views seeing more than this beyond the image's edges are redrawn
     test_fraction: float = 0.1
@@ -48,9 +50,8 @@ class OrthoBuildOptions:
     effects: CameraEffects = field(default_factory=CameraEffects)
 
 
-def _aim(scene: OrthoScene, rng: np.random.Generator, want_safe: bool) -> np.ndarray | None:
-    """A world point on safe (or unsafe, seen) ground, or None when the image has no such pixel."""
-    pool = scene.safe if want_safe else (scene.valid & ~scene.safe)
+def _aim(scene: OrthoScene, rng: np.random.Generator, pool: np.ndarray) -> np.ndarray | None:
+    """A world point in `pool` (a bool raster of the image), or None when it has no pixel."""
     rows, cols = np.nonzero(pool[::4, ::4])
     if len(rows) == 0:
         return None
@@ -59,20 +60,33 @@ def _aim(scene: OrthoScene, rng: np.random.Generator, want_safe: bool) -> np.nda
     return scene.pixel_to_world(cr)[0]
 
 
-def sample_view(scene: OrthoScene, rng: np.random.Generator, opts: OrthoBuildOptions) -> tuple[Camera, dict]:
+def focus_pool(scene: OrthoScene, opts: OrthoBuildOptions) -> np.ndarray | None:
+    """The seen pixels of the regions `opts.aim_words` names, or None when no words are given."""
+    if not opts.aim_words:
+        return None
+    return matching_regions(scene.labels.regions, scene.shape, opts.aim_words) & scene.valid & ~scene.safe
+
+
+def sample_view(
+    scene: OrthoScene, rng: np.random.Generator, opts: OrthoBuildOptions, focus: np.ndarray | None = None
+) -> tuple[Camera, dict]:
     """A camera over `scene` per `opts` (the least mirrored one tried where none is within
-    `max_mirrored`); raises ValueError when every view sees too much no-data."""
+    `max_mirrored`), aimed into `focus` (`focus_pool`) `opts.aim_words_share` of the time; raises
+    ValueError when every view sees too much no-data."""
     fx = intrinsics(opts.size, opts.size, opts.hfov_deg)[0]
     lo = max(scene.gsd / opts.max_upsample, 0.01)
     extent_m = min(scene.shape) * scene.gsd  # a view much wider than the image would be mostly mirror
     hi = max(min(opts.max_gsd_m, 1.2 * extent_m / opts.size), lo * 1.5)
     cam_opts = CameraOptions(width=opts.size, height=opts.size, hfov_deg=opts.hfov_deg)
+    unsafe = scene.valid & ~scene.safe
     best: tuple[float, Camera, dict] | None = None
     for _ in range(60):
         want_safe = bool(rng.random() < opts.safe_aim_share)
-        xy = _aim(scene, rng, want_safe)
-        if xy is None:
-            xy = _aim(scene, rng, not want_safe)
+        focused = focus is not None and bool(rng.random() < opts.aim_words_share)
+        pools = [focus] if focused else [scene.safe, unsafe] if want_safe else [unsafe, scene.safe]
+        xy = _aim(scene, rng, pools[0])
+        if xy is None and len(pools) > 1:
+            xy = _aim(scene, rng, pools[1])
         gsd = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
         deflection = float(rng.uniform(0.0, np.radians(opts.max_deflection_deg)))
         height = gsd * fx * np.cos(deflection) ** 1.5
@@ -86,7 +100,7 @@ def sample_view(scene: OrthoScene, rng: np.random.Generator, opts: OrthoBuildOpt
             "height_m": float(height),
             "gsd_m": gsd,
             "deflection_deg": float(np.degrees(deflection)),
-            "aim": "safe" if want_safe else "unsafe",
+            "aim": "focus" if focused else "safe" if want_safe else "unsafe",
             "mirrored": round(mirrored, 3),
         }
         if void <= opts.max_void and mirrored <= opts.max_mirrored:
@@ -100,9 +114,11 @@ def sample_view(scene: OrthoScene, rng: np.random.Generator, opts: OrthoBuildOpt
     )
 
 
-def render_ortho_pair(scene: OrthoScene, rng: np.random.Generator, opts: OrthoBuildOptions) -> tuple:
-    """(8-bit gray image, 0/255 mask, index record) for one random view."""
-    cam, meta = sample_view(scene, rng, opts)
+def render_ortho_pair(
+    scene: OrthoScene, rng: np.random.Generator, opts: OrthoBuildOptions, focus: np.ndarray | None = None
+) -> tuple:
+    """(8-bit gray image, 0/255 mask, index record) for one random view (`sample_view`)."""
+    cam, meta = sample_view(scene, rng, opts, focus)
     view = scene.render(cam)
     gray = camera_effects(random_gray(view.color, rng, opts.effects), rng, opts.effects)
     mask = view.mask()
@@ -110,7 +126,9 @@ def render_ortho_pair(scene: OrthoScene, rng: np.random.Generator, opts: OrthoBu
     return to_uint8(gray), mask, record
 
 
-def _render_with_retries(scene: OrthoScene, opts: OrthoBuildOptions, i: int, tries: int = 5) -> tuple:
+def _render_with_retries(
+    scene: OrthoScene, opts: OrthoBuildOptions, i: int, focus: np.ndarray | None = None, tries: int = 5
+) -> tuple:
     """Pair `i`, drawn again with a fresh sub-seed when a draw finds no usable view (a small image's
     unlucky aims), so one bad draw never stops a long build; the last failure is raised."""
 
@@ -119,16 +137,22 @@ def _render_with_retries(scene: OrthoScene, opts: OrthoBuildOptions, i: int, tri
 
     for attempt in range(tries - 1):
         try:
-            return render_ortho_pair(scene, rng(attempt), opts)
+            return render_ortho_pair(scene, rng(attempt), opts, focus)
         except ValueError:
             continue
-    return render_ortho_pair(scene, rng(tries - 1), opts)
+    return render_ortho_pair(scene, rng(tries - 1), opts, focus)
 
 
 def build_ortho(
     out: Path, scenes: list[OrthoLabels], opts: OrthoBuildOptions, command: str = ""
 ) -> list[dict]:
     """Render `opts.count` pairs, shared evenly over `scenes`, into `out` (the `build` layout)."""
+    if opts.aim_words:
+        for labels in scenes:
+            if not any(names_any(r, opts.aim_words) for r in labels.regions):
+                words = ", ".join(opts.aim_words)
+                why = f"no unsafe region's reason names any of: {words} (leave it out)"
+                raise ValueError(f"{labels.path}: {why}")
     out = Path(out)
     (out / "images").mkdir(parents=True, exist_ok=True)
     (out / "masks").mkdir(parents=True, exist_ok=True)
@@ -139,8 +163,11 @@ def build_ortho(
     for k, labels in enumerate(scenes):
         n = (opts.count - index) // (len(scenes) - k)
         scene = OrthoScene(labels)
+        focus = focus_pool(scene, opts)
+        if focus is not None and not focus.any():  # the named regions lie in no-data: plain aims
+            focus = None
         for i in progress(range(index, index + n), f"render {scene.source}", n):
-            image, mask, record = _render_with_retries(scene, opts, i)
+            image, mask, record = _render_with_retries(scene, opts, i, focus)
             name = f"{i:06d}.png"
             cv2.imwrite(str(out / "images" / name), image)
             cv2.imwrite(str(out / "masks" / name), mask)

@@ -20,6 +20,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-upsample", type=float, default=2.0, help="camera px vs image px, finest")
     p.add_argument("--max-gsd", type=float, default=0.3, help="coarsest ground resolution, m/px")
     p.add_argument("--max-deflection", type=float, default=40.0, help="largest angle from nadir, degrees")
+    p.add_argument(
+        "--aim-at",
+        type=lambda v: tuple(w.strip() for w in v.split(",") if w.strip()),
+        default=(),
+        metavar="WORDS",
+        help="comma-separated words: aim at the unsafe regions whose reason names one (e.g. roof,house); "
+        "every label file given must have one",
+    )
+    p.add_argument("--aim-at-share", type=float, default=0.5, help="share of views aimed as --aim-at says")
     p.add_argument("--test-fraction", type=float, default=0.1, help="share of images in the test split")
 
 
@@ -34,7 +43,11 @@ def main(args: argparse.Namespace) -> int:
         max_gsd_m=args.max_gsd,
         max_deflection_deg=args.max_deflection,
         test_fraction=args.test_fraction,
+        aim_words=args.aim_at,
+        aim_words_share=args.aim_at_share,
     )
+    if not 0.0 <= args.aim_at_share <= 1.0:
+        raise ValueError(f"--aim-at-share must be within 0..1, got {args.aim_at_share}")
     scenes = label_files(args, args.split)
     rows = build_ortho(args.out, scenes, opts, command_line())
     safe = sum(r["safe_fraction"] for r in rows) / len(rows)
