@@ -129,10 +129,15 @@ def label_raster(regions: tuple[Region, ...], shape: tuple[int, int]) -> np.ndar
     """uint8 mask (255 safe, 0 unsafe): unsafe everywhere, safe polygons, then unsafe polygons on top."""
     mask = np.zeros(shape, dtype=np.uint8)
     for cls, value in (("safe", 255), ("unsafe", 0)):
-        polys = [np.round(r.polygon * 16).astype(np.int32) for r in regions if r.cls == cls]
-        if polys:
-            cv2.fillPoly(mask, polys, value, lineType=cv2.LINE_8, shift=4)
+        _paint(mask, [r for r in regions if r.cls == cls], value)
     return mask
+
+
+def _paint(mask: np.ndarray, regions: list[Region], value: int) -> None:
+    """Fill `regions`' polygons into `mask` with `value` (1/16-pixel vertex precision)."""
+    polys = [np.round(r.polygon * 16).astype(np.int32) for r in regions]
+    if polys:
+        cv2.fillPoly(mask, polys, value, lineType=cv2.LINE_8, shift=4)
 
 
 def names_any(region: Region, words: tuple[str, ...]) -> bool:
@@ -147,9 +152,7 @@ def matching_regions(
     """bool mask of the unsafe polygons whose reason names any of `words` (case-insensitive): the
     hazards a data set is told to aim at (`--aim-at roof,house`)."""
     mask = np.zeros(shape, dtype=np.uint8)
-    polys = [np.round(r.polygon * 16).astype(np.int32) for r in regions if names_any(r, words)]
-    if polys:
-        cv2.fillPoly(mask, polys, 1, lineType=cv2.LINE_8, shift=4)
+    _paint(mask, [r for r in regions if names_any(r, words)], 1)
     return mask > 0
 
 
@@ -194,6 +197,7 @@ class OrthoScene:
         self.aim_bounds = (m, -(h - 1) * self.gsd + m, (w - 1) * self.gsd - m, -m)
         self.safe = safe
         self.valid = valid
+        self.unsafe = valid & ~safe  # seen ground that is not safe (the unsafe aims' pool)
 
     def world_to_pixel(self, xy: np.ndarray) -> np.ndarray:
         """Image (column, row) of world points (N, 2)."""

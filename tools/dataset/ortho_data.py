@@ -61,10 +61,12 @@ def _aim(scene: OrthoScene, rng: np.random.Generator, pool: np.ndarray) -> np.nd
 
 
 def focus_pool(scene: OrthoScene, opts: OrthoBuildOptions) -> np.ndarray | None:
-    """The seen pixels of the regions `opts.aim_words` names, or None when no words are given."""
+    """The seen pixels of the regions `opts.aim_words` names, or None when no words are given or
+    those regions lie in no-data (then the aims are the plain ones)."""
     if not opts.aim_words:
         return None
-    return matching_regions(scene.labels.regions, scene.shape, opts.aim_words) & scene.valid & ~scene.safe
+    pool = matching_regions(scene.labels.regions, scene.shape, opts.aim_words) & scene.unsafe
+    return pool if pool.any() else None
 
 
 def sample_view(
@@ -78,12 +80,13 @@ def sample_view(
     extent_m = min(scene.shape) * scene.gsd  # a view much wider than the image would be mostly mirror
     hi = max(min(opts.max_gsd_m, 1.2 * extent_m / opts.size), lo * 1.5)
     cam_opts = CameraOptions(width=opts.size, height=opts.size, hfov_deg=opts.hfov_deg)
-    unsafe = scene.valid & ~scene.safe
     best: tuple[float, Camera, dict] | None = None
     for _ in range(60):
         want_safe = bool(rng.random() < opts.safe_aim_share)
         focused = focus is not None and bool(rng.random() < opts.aim_words_share)
-        pools = [focus] if focused else [scene.safe, unsafe] if want_safe else [unsafe, scene.safe]
+        pools = (
+            [focus] if focused else [scene.safe, scene.unsafe] if want_safe else [scene.unsafe, scene.safe]
+        )
         xy = _aim(scene, rng, pools[0])
         if xy is None and len(pools) > 1:
             xy = _aim(scene, rng, pools[1])
@@ -164,8 +167,6 @@ def build_ortho(
         n = (opts.count - index) // (len(scenes) - k)
         scene = OrthoScene(labels)
         focus = focus_pool(scene, opts)
-        if focus is not None and not focus.any():  # the named regions lie in no-data: plain aims
-            focus = None
         for i in progress(range(index, index + n), f"render {scene.source}", n):
             image, mask, record = _render_with_retries(scene, opts, i, focus)
             name = f"{i:06d}.png"

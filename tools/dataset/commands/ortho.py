@@ -36,6 +36,8 @@ def main(args: argparse.Namespace) -> int:
     """Render the pairs; print how many, from how many images, and their mean safe fraction."""
     from ..ortho_data import OrthoBuildOptions, build_ortho
 
+    if not 0.0 <= args.aim_at_share <= 1.0:
+        raise ValueError(f"--aim-at-share must be within 0..1, got {args.aim_at_share}")
     opts = OrthoBuildOptions(
         count=args.count,
         seed=args.seed,
@@ -46,8 +48,6 @@ def main(args: argparse.Namespace) -> int:
         aim_words=args.aim_at,
         aim_words_share=args.aim_at_share,
     )
-    if not 0.0 <= args.aim_at_share <= 1.0:
-        raise ValueError(f"--aim-at-share must be within 0..1, got {args.aim_at_share}")
     scenes = label_files(args, args.split)
     rows = build_ortho(args.out, scenes, opts, command_line())
     safe = sum(r["safe_fraction"] for r in rows) / len(rows)
