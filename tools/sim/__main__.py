@@ -1,4 +1,4 @@
-"""`python -m tools.sim {fly,bench,summary,view}`: fly real SITL autopilots over a rendered scene with
+"""`python -m tools.sim {fly,bench,summary,view,profile}`: fly real SITL autopilots over a rendered scene with
 the real `payload run` in the loop, and land where payload says (see docs/sim.md)."""
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ VERBS = {
     "bench": "many seeds, payload and control runs, aggregate report",
     "summary": "one aggregate (JSON or a markdown table) over several reports",
     "view": "what payload sees and decides at one pose over a scene (no SITL)",
+    "profile": "how a model judges a scene height by height over the start points (no SITL)",
 }
 
 

@@ -9,6 +9,8 @@ really safe. For explaining a flight (why did the vehicle go there?) in seconds 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,13 +54,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, help="write view | payload's unsafe map | the labels here (PNG)")
 
 
+@contextmanager
+def judge(model: Path, backend: str = "auto") -> Iterator[Callable[..., ViewResult]]:
+    """A `decide(scene, north, east, alt)` over one opened model (for many views); closes it after."""
+    from payload.model.backends import open_backend
+    from payload.model.metadata import load_metadata
+
+    be = open_backend(model, backend)
+    try:
+        meta = load_metadata(model)
+        yield lambda scene, north, east, alt: _decide(scene, north, east, alt, be, meta)
+    finally:
+        be.close()
+
+
 def decide_at(scene, north: float, east: float, alt: float, model: Path, backend: str = "auto") -> ViewResult:
     """Render the view at (north, east, alt) level and heading north, and run payload on it."""
+    with judge(model, backend) as decide:
+        return decide(scene, north, east, alt)
+
+
+def _decide(scene, north: float, east: float, alt: float, be, meta) -> ViewResult:
+    """One view through a fresh `Perception` (its E2 window filled with that frame) on backend `be`."""
     import cv2
 
     from payload.config import FrameGateConfig, PerceptionConfig
-    from payload.model.backends import open_backend
-    from payload.model.metadata import load_metadata
     from payload.perception.pipeline import Perception
 
     from ..camera import CameraModel, Pose, ground_point, render
@@ -66,14 +86,10 @@ def decide_at(scene, north: float, east: float, alt: float, model: Path, backend
     cam = CameraModel()
     pose = Pose(north, east, -alt, 0.0, 0.0, 0.0)
     image, truth = render(scene, pose, cam, np.random.default_rng(0))
-    be = open_backend(model, backend)
-    try:
-        perception = Perception(load_metadata(model), PerceptionConfig(), be.input, FrameGateConfig())
-        result = be.infer(perception.preprocess(image))
-        for k in range(perception.settings.e2_history):  # the same frame fills the E2 window
-            d = perception.decide(result, 0.1 * k, image.shape, frame=image)
-    finally:
-        be.close()
+    perception = Perception(meta, PerceptionConfig(), be.input, FrameGateConfig())
+    result = be.infer(perception.preprocess(image))
+    for k in range(perception.settings.e2_history):  # the same frame fills the E2 window
+        d = perception.decide(result, 0.1 * k, image.shape, frame=image)
     unsafe = cv2.resize(
         d.unsafe_mask.astype(np.uint8), (cam.width, cam.height), interpolation=cv2.INTER_NEAREST
     ).astype(bool)
