@@ -61,8 +61,8 @@ class DecisionPolicy:
         intr = self.intrinsics_for(frame.image.shape)
         m = self.cfg.perception.min_clearance_m
         height = self.telemetry.height_m(now_ns, HEIGHT_MAX_AGE_NS)
-        min_clear = _pixels(m, height, intr.fx)
-        ample = _pixels(self.cfg.perception.ample_clearance_m, height, intr.fx)  # None: configured px
+        min_clear = clearance_px_at(m, height, intr.fx)
+        ample = clearance_px_at(self.cfg.perception.ample_clearance_m, height, intr.fx)  # None: configured px
         decision = perception.decide(
             result,
             frame.t_ns / 1e9,
@@ -122,7 +122,7 @@ class DecisionPolicy:
             self.announcer.update("site", f"blocked:{reason}", mm.SEVERITY["warning"], f"no target: {reason}")
 
 
-def _pixels(metres: float, height: float | None, fx: float) -> float | None:
+def clearance_px_at(metres: float, height: float | None, fx: float) -> float | None:
     """A clearance configured in metres as source pixels at `height`; None when off (<= 0) or no height."""
     if metres <= 0 or height is None:
         return None

@@ -1,7 +1,8 @@
 """`python -m tools.sim view`: what payload sees and decides at one pose over a scene, without SITL.
 
 The camera simulator's frame at a level pose (fixed nadir mount), run through payload's own
-`Perception` with the model (its E2 window filled with that frame), beside the scene's labels: the
+`Perception` with the model (its E2 window filled with that frame; the landing clearances in
+metres at that height, as the live service's decision asks them), beside the scene's labels: the
 unsafe map payload would act on, its landing pixel and clearance, and whether the ground there is
 really safe. For explaining a flight (why did the vehicle go there?) in seconds instead of minutes.
 """
@@ -80,16 +81,21 @@ def _decide(scene, north: float, east: float, alt: float, be, meta) -> ViewResul
 
     from payload.config import FrameGateConfig, PerceptionConfig
     from payload.perception.pipeline import Perception
+    from payload.service.decision import clearance_px_at
 
     from ..camera import CameraModel, Pose, ground_point, render
 
     cam = CameraModel()
     pose = Pose(north, east, -alt, 0.0, 0.0, 0.0)
     image, truth = render(scene, pose, cam, np.random.default_rng(0))
-    perception = Perception(meta, PerceptionConfig(), be.input, FrameGateConfig())
+    cfg = PerceptionConfig()
+    perception = Perception(meta, cfg, be.input, FrameGateConfig())
     result = be.infer(perception.preprocess(image))
+    fx = float(cam.k[0, 0])  # the clearances in metres at this height, as the live service asks them
+    min_clear = clearance_px_at(cfg.min_clearance_m, alt, fx)
+    ample = clearance_px_at(cfg.ample_clearance_m, alt, fx)
     for k in range(perception.settings.e2_history):  # the same frame fills the E2 window
-        d = perception.decide(result, 0.1 * k, image.shape, frame=image)
+        d = perception.decide(result, 0.1 * k, image.shape, min_clear, ample_clearance_px=ample, frame=image)
     unsafe = cv2.resize(
         d.unsafe_mask.astype(np.uint8), (cam.width, cam.height), interpolation=cv2.INTER_NEAREST
     ).astype(bool)
