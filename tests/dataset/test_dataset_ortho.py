@@ -57,6 +57,28 @@ def test_label_raster_paints_unsafe_over_safe_and_defaults_to_unsafe() -> None:
     assert mask[8, 8] == 255 and mask[3, 3] == 0 and mask[15, 15] == 0
 
 
+def test_overlapping_polygons_of_one_class_stay_that_class() -> None:
+    """Two overlapping unsafe squares on a safe field (a tree and its shadow): their overlap is
+    unsafe, and two overlapping safe squares leave no unsafe hole (OpenCV's fill of several contours
+    at once goes by parity and would get both wrong)."""
+
+    def square(x0, y0, x1, y1):
+        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float)
+
+    regions = (
+        Region("safe", "", square(0, 0, 12, 20)),
+        Region("safe", "", square(8, 0, 20, 20)),
+        Region("unsafe", "", square(2, 2, 8, 8)),
+        Region("unsafe", "", square(5, 5, 11, 11)),
+    )
+    mask = label_raster(regions, (20, 20))
+    assert mask[6, 6] == 0  # in both unsafe squares
+    assert mask[3, 3] == 0 and mask[10, 10] == 0  # in one each
+    assert (
+        mask[15, 10] == 255 and mask[15, 2] == 255 and mask[15, 18] == 255
+    )  # the safe overlap and each side
+
+
 def test_bad_label_files_give_one_line_errors(tmp_path: Path) -> None:
     path = _write_scene(tmp_path)
     raw = json.loads(path.read_text())
@@ -243,3 +265,41 @@ def test_a_draw_without_a_usable_view_is_drawn_again_not_fatal(tmp_path: Path, m
     monkeypatch.setattr(od, "render_ortho_pair", never)
     with pytest.raises(ValueError, match="no camera view"):
         build_ortho(tmp_path / "never", [labels], opts)
+
+
+def test_mark_default_tells_the_file_default_from_the_drawn_polygons() -> None:
+    """Golden: an unsafe pixel that sees imagery outside every polygon becomes 64; a drawn unsafe one,
+    one seeing no imagery, and a safe one keep their value."""
+    from tools.dataset.ortho_data import mark_default
+
+    mask = np.array([[0, 255, 0, 0]], np.uint8)
+    hit = np.array([[True, True, True, False]])
+    drawn = np.array([[False, False, True, False]])
+    np.testing.assert_array_equal(mark_default(mask, hit, drawn), [[64, 255, 0, 0]])
+
+
+def test_marked_build_is_the_plain_build_with_the_default_marked(tmp_path: Path) -> None:
+    """`--mark-default`: the same images, the masks equal once 64 is read as 0, 64 where the views
+    see the undrawn right half, and the drawn bush (aimed at) stays 0 at the view's centre."""
+    labels = load_labels(_write_scene(tmp_path), tmp_path)
+    opts = OrthoBuildOptions(count=10, seed=4, size=64, max_gsd_m=0.08)
+    plain = build_ortho(tmp_path / "plain", [labels], opts)
+    marked = build_ortho(tmp_path / "marked", [labels], replace(opts, mark_default=True))
+    seen_default = 0
+    for a, b in zip(plain, marked, strict=True):
+        img_a, img_b = (
+            cv2.imread(str(tmp_path / d / r["image"]), 0) for d, r in (("plain", a), ("marked", b))
+        )
+        m_a, m_b = (cv2.imread(str(tmp_path / d / r["mask"]), 0) for d, r in (("plain", a), ("marked", b)))
+        assert np.array_equal(img_a, img_b) and set(np.unique(m_b)) <= {0, 64, 255}
+        assert np.array_equal(m_a, np.where(m_b == 64, 0, m_b))
+        seen_default += int((m_b == 64).any())
+        assert b["default_fraction"] == pytest.approx(float((m_b == 64).mean()))
+    assert seen_default >= 3
+    bush = build_ortho(
+        tmp_path / "bush",
+        [labels],
+        replace(opts, count=4, mark_default=True, aim_words=("bush",), aim_words_share=1.0),
+    )
+    for r in bush:
+        assert cv2.imread(str(tmp_path / "bush" / r["mask"]), 0)[32, 32] == 0

@@ -92,7 +92,7 @@ def test_resize_input_keeps_the_function():
     np.testing.assert_allclose(np.asarray(big(x)), np.asarray(direct(x)), atol=1e-6)
 
 
-def _train_args(data, out, epochs):
+def _train_args(data, out, epochs, extra=()):
     from tools.model import train
 
     p = argparse.ArgumentParser()
@@ -116,6 +116,7 @@ def _train_args(data, out, epochs):
             "1e-3",
             "--alpha",
             "0.1",
+            *extra,
         ]
     )
     args.argv = []
@@ -231,6 +232,7 @@ def test_photometric_gamma_is_applied_before_brightness_and_contrast_and_stays_i
         (["--gamma", "2,1"], "0 < LO <= HI"),
         (["--gamma", "x"], "expected LO,HI"),
         (["--brightness", "1.5"], "[0, 1)"),
+        (["--default-weight", "1.5"], "--default-weight 1.5: expected a number in [0, 1]"),
     ],
 )
 def test_train_refuses_bad_photometric_options_in_one_line(tmp_path, capsys, opts, needle):
@@ -243,3 +245,33 @@ def test_train_refuses_bad_photometric_options_in_one_line(tmp_path, capsys, opt
     assert train.main(args) == 2
     out = capsys.readouterr().out.strip()
     assert out.count("\n") == 0 and needle in out and not (tmp_path / "o").exists()
+
+
+def test_pixels_unsafe_by_default_get_the_default_weight_and_the_rest_one():
+    """Mask values 1..127 (64: `tools.dataset ortho --mark-default`) weigh `default_weight`; the
+    labeller's 0 and 255 (and any safe value) weigh 1."""
+    from tools.model.samples import DEFAULT_UNSAFE
+    from tools.model.train import pixel_weights
+
+    mask = tf.constant([[[0], [DEFAULT_UNSAFE], [127], [128], [255], [1]]], tf.uint8)
+    w = pixel_weights(tf, mask, 0.25).numpy()
+    np.testing.assert_array_equal(w, [[1.0, 0.25, 0.25, 1.0, 1.0, 0.25]])
+
+
+def test_training_with_a_default_weight_runs_and_records_it(tmp_path):
+    """A marked toy data set (half its unsafe pixels 64) trains with --default-weight 0.2 and the
+    weight is in the run record; without the flag the same data trains unweighted."""
+    import cv2
+
+    from tools.model import train
+    from tools.model.samples import DEFAULT_UNSAFE
+
+    data = write_toy_dataset(tmp_path / "data", {"train": 4, "test": 2, "representative": 2}, 64, seed=2)
+    for path in sorted((data / "masks").glob("*.png")):
+        m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        m[:, : m.shape[1] // 2][m[:, : m.shape[1] // 2] == 0] = DEFAULT_UNSAFE
+        cv2.imwrite(str(path), m)
+    out = tmp_path / "t"
+    assert train.main(_train_args(data, out, epochs=1, extra=["--default-weight", "0.2"])) == 0
+    record = json.loads((out / "best.train.json").read_text())
+    assert record["training"]["default_weight"] == 0.2

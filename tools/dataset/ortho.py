@@ -134,10 +134,13 @@ def label_raster(regions: tuple[Region, ...], shape: tuple[int, int]) -> np.ndar
 
 
 def _paint(mask: np.ndarray, regions: list[Region], value: int) -> None:
-    """Fill `regions`' polygons into `mask` with `value` (1/16-pixel vertex precision)."""
-    polys = [np.round(r.polygon * 16).astype(np.int32) for r in regions]
-    if polys:
-        cv2.fillPoly(mask, polys, value, lineType=cv2.LINE_8, shift=4)
+    """Fill each of `regions`' polygons into `mask` with `value` (1/16-pixel vertex precision).
+
+    One `fillPoly` call per polygon: given several contours at once, OpenCV fills by parity, so
+    where two polygons overlap (a tree and its shadow, two bushes) it would leave a hole, and an
+    overlap of two unsafe polygons painted over a safe one would come out safe."""
+    for r in regions:
+        cv2.fillPoly(mask, [np.round(r.polygon * 16).astype(np.int32)], value, lineType=cv2.LINE_8, shift=4)
 
 
 def names_any(region: Region, words: tuple[str, ...]) -> bool:
@@ -198,6 +201,7 @@ class OrthoScene:
         self.safe = safe
         self.valid = valid
         self.unsafe = valid & ~safe  # seen ground that is not safe (the unsafe aims' pool)
+        self._drawn_levels: list[np.ndarray] | None = None  # built by the first `drawn_view`
 
     def world_to_pixel(self, xy: np.ndarray) -> np.ndarray:
         """Image (column, row) of world points (N, 2)."""
@@ -247,10 +251,33 @@ class OrthoScene:
         t = camera.position[2] / -centre[2]
         return float(t / camera.fx / abs(centre[2]) ** 0.5)
 
+    def _level(self, camera: Camera) -> int:
+        """The pyramid level whose resolution the camera's centre pixel needs."""
+        level = int(np.clip(np.floor(np.log2(max(self.ground_resolution(camera) / self.gsd, 1.0))), 0, 10))
+        return min(level, len(self._levels) - 1)
+
+    def drawn_view(self, camera: Camera) -> np.ndarray:
+        """bool per camera pixel: its ground lies inside a drawn polygon (safe or unsafe), so its label
+        was decided by the labeller and not by the file's default ("unsafe" where nothing was drawn).
+        Warped as `render` warps the label (same level, interpolation and mirrored border)."""
+        if self._drawn_levels is None:
+            drawn = np.zeros(self.shape, dtype=np.uint8)
+            _paint(drawn, list(self.labels.regions), 1)
+            self._drawn_levels = [drawn.astype(np.float32)]
+            while len(self._drawn_levels) < len(self._levels):
+                self._drawn_levels.append(cv2.pyrDown(self._drawn_levels[-1]))
+        level = self._level(camera)
+        border = cv2.BORDER_REFLECT_101 if self.mirror else cv2.BORDER_CONSTANT
+        size = (camera.width, camera.height)
+        hmat = self.homography(camera, level)
+        warped = cv2.warpPerspective(
+            self._drawn_levels[level], hmat, size, flags=cv2.INTER_LINEAR, borderMode=border, borderValue=0
+        )
+        return warped > 0.5
+
     def render(self, camera: Camera, light: object = None) -> View:
         """The camera's view of the draped image: RGB, label level, hit (imagery seen), depth."""
-        level = int(np.clip(np.floor(np.log2(max(self.ground_resolution(camera) / self.gsd, 1.0))), 0, 10))
-        level = min(level, len(self._levels) - 1)
+        level = self._level(camera)
         rgb, safe, valid = self._levels[level]
         hmat = self.homography(camera, level)
         size = (camera.width, camera.height)

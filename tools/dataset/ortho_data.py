@@ -21,6 +21,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from tools.model.samples import DEFAULT_UNSAFE
+
 from .augment import CameraEffects, camera_effects, random_gray, to_uint8
 from .camera import Camera, CameraOptions, camera_from_target, intrinsics
 from .dataset import _write_index, assign_splits, contact_sheet
@@ -47,6 +49,7 @@ class OrthoBuildOptions:
     max_mirrored: float = 0.15  # views seeing more than this beyond the image's edges are redrawn
     test_fraction: float = 0.1
     representative_fraction: float = 0.03
+    mark_default: bool = False  # write DEFAULT_UNSAFE where the unsafe label is the file's default
     effects: CameraEffects = field(default_factory=CameraEffects)
 
 
@@ -126,7 +129,17 @@ def render_ortho_pair(
     gray = camera_effects(random_gray(view.color, rng, opts.effects), rng, opts.effects)
     mask = view.mask()
     record = {"source": scene.source, **cam.as_record(), **meta, "safe_fraction": float((mask > 0).mean())}
+    if opts.mark_default:
+        mask = mark_default(mask, view.hit, scene.drawn_view(cam))
+        record["default_fraction"] = float((mask == DEFAULT_UNSAFE).mean())
     return to_uint8(gray), mask, record
+
+
+def mark_default(mask: np.ndarray, hit: np.ndarray, drawn: np.ndarray) -> np.ndarray:
+    """`mask` (0/255) with `DEFAULT_UNSAFE` on the unsafe pixels that see imagery no polygon covers:
+    still unsafe by the (127, 255] rule, but known to be the label file's default rather than a
+    labeller's decision, so training can trust it less (`tools.model train --default-weight`)."""
+    return np.where((mask == 0) & hit & ~drawn, DEFAULT_UNSAFE, mask).astype(np.uint8)
 
 
 def _render_with_retries(

@@ -1,6 +1,7 @@
 """Reading a data set directory written by `python -m tools.dataset build`.
 
-Layout: DIR/images/*.png (8-bit gray), DIR/masks/*.png (255 safe, 0 unsafe) and DIR/index.csv or
+Layout: DIR/images/*.png (8-bit gray), DIR/masks/*.png (255 safe, 0 unsafe; `DEFAULT_UNSAFE` for
+unsafe by a hand-label file's default, written by `tools.dataset ortho --mark-default`) and DIR/index.csv or
 DIR/index.json with one row per sample naming its image, mask and split (train, test or
 representative). Pure numpy + OpenCV: no TensorFlow, so conversion checks run without it.
 """
@@ -19,6 +20,7 @@ import numpy as np
 SPLITS = ("train", "test", "representative")
 IMAGE_KEYS = ("image", "image_path", "img")
 MASK_KEYS = ("mask", "mask_path", "label")
+DEFAULT_UNSAFE = 64  # mask value: unsafe (<= 127) because no hand-drawn polygon says otherwise
 
 
 class DatasetError(ValueError):

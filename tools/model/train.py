@@ -51,6 +51,7 @@ class TrainConfig:
     init_from: str | None = None
     brightness: float = 0.15  # random additive brightness, +- this (on pixel / 255)
     gamma: tuple[float, float] | None = None  # random gamma, log-uniform in [lo, hi]; None: off
+    default_weight: float = 1.0  # loss weight of mask pixels 1..127 (unsafe by a label file's default)
 
 
 def photometric(tf: Any, x: Any, cfg: TrainConfig) -> Any:
@@ -64,6 +65,15 @@ def photometric(tf: Any, x: Any, cfg: TrainConfig) -> Any:
         x = tf.image.random_brightness(x, cfg.brightness)
     x = tf.image.random_contrast(x, 0.7, 1.3)
     return tf.clip_by_value(x, 0.0, 1.0)
+
+
+def pixel_weights(tf: Any, mask: Any, default_weight: float) -> Any:
+    """Per-pixel loss weights [..., H, W] of a uint8 mask [..., H, W, 1]: `default_weight` on the
+    values 1..127 (`samples.DEFAULT_UNSAFE`: unsafe only because no polygon was drawn there), 1 on
+    the labeller's own 0 and 255 and on every mask that has no such value."""
+    m = mask[..., 0]
+    by_default = tf.logical_and(m > 0, m <= 127)
+    return tf.where(by_default, tf.constant(default_weight, tf.float32), tf.constant(1.0, tf.float32))
 
 
 def _decode(tf: Any, path: Any) -> Any:
@@ -84,11 +94,15 @@ def make_datasets(tf: Any, data: list[Path], cfg: TrainConfig, head: str) -> tup
     def load(img_path: Any, mask_path: Any) -> tuple[Any, Any]:
         return _decode(tf, img_path), _decode(tf, mask_path)
 
-    def to_xy(img: Any, mask: Any) -> tuple[Any, Any]:
+    weighted = cfg.default_weight != 1.0
+
+    def to_xy(img: Any, mask: Any) -> tuple[Any, ...]:
         x = tf.cast(img, tf.float32) * INPUT_SCALE + INPUT_OFFSET
         safe = tf.cast(mask > 127, tf.float32)  # the author's rule: (127, 255] is safe
         y = tf.concat([1.0 - safe, safe], axis=-1) if head == "softmax" else safe
-        return x, y
+        if not weighted:
+            return x, y
+        return x, y, pixel_weights(tf, mask, cfg.default_weight)
 
     def augment(img: Any, mask: Any) -> tuple[Any, Any]:
         both = tf.concat([img, mask], axis=-1)
@@ -97,8 +111,8 @@ def make_datasets(tf: Any, data: list[Path], cfg: TrainConfig, head: str) -> tup
         both = tf.image.random_flip_up_down(both)
         both = tf.image.rot90(both, k=tf.random.uniform([], 0, 4, dtype=tf.int32))
         img, mask = both[..., :1], both[..., 1:]
-        x, y = to_xy(img, mask)
-        return photometric(tf, x, cfg), y
+        x, *rest = to_xy(img, mask)
+        return (photometric(tf, x, cfg), *rest)
 
     def tiles(img: Any, mask: Any) -> Any:
         # The central n*crop square cut into n x n crop-sized tiles: the test split is scored on
@@ -378,6 +392,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="LO,HI",
         help="random gamma, log-uniform in [LO, HI] (e.g. 0.6,1.7; default: off)",
     )
+    p.add_argument(
+        "--default-weight",
+        type=float,
+        default=d.default_weight,
+        help="loss weight of pixels unsafe only by a label file's default (masks from tools.dataset "
+        "ortho --mark-default); 1 = as any unsafe pixel",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -387,6 +408,8 @@ def main(args: argparse.Namespace) -> int:
         gamma = _gamma_range(args.gamma)
         if not 0 <= args.brightness < 1:
             raise ValueError(f"--brightness {args.brightness:g}: expected a number in [0, 1)")
+        if not 0 <= args.default_weight <= 1:
+            raise ValueError(f"--default-weight {args.default_weight:g}: expected a number in [0, 1]")
     except ValueError as exc:
         print(f"train: error: {exc}")
         return 2
@@ -404,6 +427,7 @@ def main(args: argparse.Namespace) -> int:
         args.init_from,
         args.brightness,
         gamma,
+        args.default_weight,
     )
     try:
         record = train(spec, cfg, args.data, args.out, command_line("python -m tools.model train", args.argv))

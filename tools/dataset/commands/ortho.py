@@ -30,6 +30,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--aim-at-share", type=float, default=0.5, help="share of views aimed as --aim-at says")
     p.add_argument("--test-fraction", type=float, default=0.1, help="share of images in the test split")
+    p.add_argument(
+        "--mark-default",
+        action="store_true",
+        help="write 64 (still unsafe) instead of 0 where no polygon was drawn, so that `tools.model "
+        "train --default-weight` can trust the label file's default less than the labeller's polygons",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -47,6 +53,7 @@ def main(args: argparse.Namespace) -> int:
         test_fraction=args.test_fraction,
         aim_words=args.aim_at,
         aim_words_share=args.aim_at_share,
+        mark_default=args.mark_default,
     )
     scenes = label_files(args, args.split)
     rows = build_ortho(args.out, scenes, opts, command_line())
