@@ -267,26 +267,21 @@ class OrthoScene:
             while len(self._drawn_levels) < len(self._levels):
                 self._drawn_levels.append(cv2.pyrDown(self._drawn_levels[-1]))
         level = self._level(camera)
+        return self._warp(self._drawn_levels[level], self.homography(camera, level), camera) > 0.5
+
+    def _warp(self, a: np.ndarray, hmat: np.ndarray, camera: Camera) -> np.ndarray:
+        """One pyramid-level raster seen by the camera (bilinear; mirrored beyond the image's edges
+        unless `mirror` is off, then 0)."""
         border = cv2.BORDER_REFLECT_101 if self.mirror else cv2.BORDER_CONSTANT
         size = (camera.width, camera.height)
-        hmat = self.homography(camera, level)
-        warped = cv2.warpPerspective(
-            self._drawn_levels[level], hmat, size, flags=cv2.INTER_LINEAR, borderMode=border, borderValue=0
-        )
-        return warped > 0.5
+        return cv2.warpPerspective(a, hmat, size, flags=cv2.INTER_LINEAR, borderMode=border, borderValue=0)
 
     def render(self, camera: Camera, light: object = None) -> View:
         """The camera's view of the draped image: RGB, label level, hit (imagery seen), depth."""
         level = self._level(camera)
         rgb, safe, valid = self._levels[level]
         hmat = self.homography(camera, level)
-        size = (camera.width, camera.height)
-        flags = cv2.INTER_LINEAR
-        border = cv2.BORDER_REFLECT_101 if self.mirror else cv2.BORDER_CONSTANT
-        color, safety, seen = (
-            cv2.warpPerspective(a, hmat, size, flags=flags, borderMode=border, borderValue=0)
-            for a in (rgb, safe, valid)
-        )
+        color, safety, seen = (self._warp(a, hmat, camera) for a in (rgb, safe, valid))
         rays = camera.pixel_rays().reshape(camera.height, camera.width, 3)
         down = rays[..., 2] < -1e-6  # rays that meet the ground in front of the camera
         hit = down & (seen > 0.5)

@@ -35,6 +35,13 @@ def scene_for(spec: str, seed: int):
     )
 
 
+def model_or_shipped(model: Path | None) -> Path:
+    """--model, or the shipped model as payload itself finds it (`payload.paths.default_model`)."""
+    from payload.paths import default_model
+
+    return model if model is not None else default_model()
+
+
 def start_point(spec: str | None, scene_name: str, seed: int) -> tuple[float, float]:
     """--start N,E, or a seeded random point within 30 m of home (pad scene: home itself)."""
     if spec:

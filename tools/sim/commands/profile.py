@@ -15,7 +15,7 @@ import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from .common import fail, scene_for, start_point
+from .common import fail, model_or_shipped, scene_for, start_point
 
 DESCRIPTION = None  # the --help text is the options alone
 DEFAULT_ALTS = (40.0, 30.0, 20.0, 12.0, 6.0)
@@ -55,7 +55,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _alts(spec: str) -> list[float]:
-    """--alts as a list of heights > 0, or ValueError naming the bad one."""
+    """--alts as a list of heights > 0, or ValueError naming the option's value."""
     try:
         alts = [float(a) for a in spec.split(",") if a.strip()]
     except ValueError:
@@ -142,7 +142,7 @@ def main(args: argparse.Namespace) -> int:
 
     from .view import judge
 
-    model = args.model or Path(__file__).resolve().parents[3] / "models" / "landing_unet.tflite"
+    model = model_or_shipped(args.model)
     if not model.is_file():
         return fail("profile", f"model {model}: no such file")
     if args.seeds < 1:

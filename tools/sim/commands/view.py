@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import fail, scene_for, start_point
+from .common import fail, model_or_shipped, scene_for, start_point
 
 DESCRIPTION = None  # the --help text is the options alone
 
@@ -142,7 +142,7 @@ def main(args: argparse.Namespace) -> int:
 
     if not args.alt > 0:
         return fail("view", f"--alt must be > 0 m, not {args.alt}")
-    model = args.model or Path(__file__).resolve().parents[3] / "models" / "landing_unet.tflite"
+    model = model_or_shipped(args.model)
     if not model.is_file():
         return fail("view", f"model {model}: no such file")
     try:
