@@ -124,6 +124,29 @@ def test_dry_ground_changes_only_the_colour_of_grass_and_dirt() -> None:
     assert dry.colors[grass].mean(axis=1).std() > 0.5 * wet.colors[grass].mean(axis=1).std()
 
 
+def test_trails_are_lines_on_open_ground_only_and_off_by_default() -> None:
+    """`trails=0` (the default) leaves the world as it was; `trails=1` draws a web of thin lines that
+    change the colour of grass and dirt only (same heights, materials, everything else), mostly
+    paler than the ground, on a small share of it: a look on flat ground, so the labels cannot move."""
+    opts = TerrainOptions(size_m=64.0, spacing_m=0.125)
+    plain = generate_terrain(6, opts)
+    same = generate_terrain(6, TerrainOptions(size_m=64.0, spacing_m=0.125, trails=0.0))
+    np.testing.assert_array_equal(plain.colors, same.colors)
+    trod = generate_terrain(6, TerrainOptions(size_m=64.0, spacing_m=0.125, trails=1.0))
+    np.testing.assert_array_equal(plain.vertices, trod.vertices)
+    np.testing.assert_array_equal(plain.material, trod.material)
+    ground = np.isin(trod.material, [MATERIAL_IDS["grass"], MATERIAL_IDS["dirt"]])
+    np.testing.assert_array_equal(plain.colors[~ground], trod.colors[~ground])
+    ratio = trod.colors[ground].mean(axis=1) / np.maximum(plain.colors[ground].mean(axis=1), 1e-6)
+    paler, darker = (ratio > 1.05).mean(), (ratio < 0.95).mean()
+    assert 0.02 < paler < 0.5 and darker < paler  # lines, not a wash; mostly trodden pale
+    n = round(64 / 0.125) + 1  # the ground grid's vertices come first
+    grid = trod.colors[: n * n].mean(axis=1) / np.maximum(plain.colors[: n * n].mean(axis=1), 1e-6)
+    line = (np.abs(grid - 1) > 0.05).reshape(n, n).astype(np.uint8)
+    # thin: an 0.9 m wide square eroded from the line cells leaves almost nothing (crossings only)
+    assert cv2.erode(line, np.ones((7, 7), np.uint8)).sum() < 0.05 * line.sum()
+
+
 def test_a_yard_is_level_concrete_labelled_safe_with_parked_vehicles_unsafe() -> None:
     """The slab is flat (so geometry calls it safe, joints and stains are only its look) and its
     vehicles stand on it (so geometry calls them and a margin around them unsafe)."""

@@ -4,7 +4,8 @@ Flat grass and dirt, a road and a runway with white markings, a raised pad with 
 (the slope looks exactly like the level top), rough lava with cracks, rock mounds, bushes and a row of
 tall vegetation, people, a football goal and posts, and a pond (flat: geometry calls it safe, so it
 carries the manual unsafe override). Optional looks, each from its own random stream so that worlds
-without them are unchanged: wide rivers, dry or bare ground with vehicle tracks, concrete yards with
+without them are unchanged: wide rivers, dry or bare ground with vehicle tracks, a web of trails
+(animal and foot paths, thin pale or dark lines on open ground), concrete yards with
 joints, stains and parked vehicles, houses (pitched or flat roofs in real roofing colours; a roof
 carries the manual unsafe override, as water does: a flat roof is level, but no place to land).
 Safety is NOT assigned here: labels come from geometry
@@ -91,6 +92,7 @@ class TerrainOptions:
     dry: float = 0.0  # chance that the world's grass and dirt are dry or bare, with tracks (0: never)
     yards: int = 0  # concrete yards (flat slabs with joints, stains, parked vehicles) per world
     houses: int = 0  # houses (pitched or flat roofs, labelled unsafe) per world
+    trails: float = 0.0  # chance that the world's open ground is crossed by a web of trails (0: never)
 
 
 def value_noise(rng: np.random.Generator, n: int, cells: int) -> np.ndarray:
@@ -329,6 +331,35 @@ def _dry_ground(w: _World, rng: np.random.Generator) -> None:
     w.tint[ground] = tint[ground]
 
 
+def _trails(w: _World, rng: np.random.Generator) -> None:
+    """A web of trails on the open ground (grass and dirt): meandering lines 0.1-0.4 m wide, mostly
+    paler than the ground (trodden, dusty), some darker, and short criss-crossing scuffs, as grazed
+    pasture and dry fields show from above. Appearance only: the ground stays as flat as it was."""
+    ground = (w.mat == MATERIAL_IDS["grass"]) | (w.mat == MATERIAL_IDS["dirt"])
+    px = 1.0 / w.spacing
+    shift = 4  # cv2 fixed-point bits: sub-cell line positions
+    gain = np.ones((w.n, w.n), dtype=np.float32)
+    for family, count in (("trail", rng.integers(30, 150)), ("scuff", rng.integers(50, 400))):
+        for _ in range(count):
+            x, y = rng.uniform(0, w.size, 2)
+            heading = rng.uniform(0, 2 * np.pi)
+            steps, step = (rng.integers(20, 150), 1.0) if family == "trail" else (rng.integers(4, 20), 0.5)
+            turns = np.cumsum(rng.normal(0.0, rng.uniform(0.03, 0.25), steps))
+            path = np.cumsum(step * np.stack([np.cos(heading + turns), np.sin(heading + turns)], 1), 0)
+            cells = np.vstack([[0.0, 0.0], path]) * px + np.array([x, y]) * px
+            width = max(1, round(rng.uniform(0.1, 0.4) * px))
+            lo = np.maximum(np.floor(cells.min(0)) - width - 2, 0).astype(int)
+            hi = np.minimum(np.ceil(cells.max(0)) + width + 3, w.n).astype(int)
+            if (hi <= lo).any():
+                continue  # wandered off the world
+            layer = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), dtype=np.uint8)
+            line = np.round((cells - lo) * (1 << shift)).astype(np.int32)
+            cv2.polylines(layer, [line], False, 255, width, cv2.LINE_AA, shift)
+            strength = rng.uniform(1.1, 1.45) if rng.random() < 0.8 else rng.uniform(0.75, 0.9)
+            gain[lo[1] : hi[1], lo[0] : hi[0]] *= 1.0 + layer.astype(np.float32) / 255.0 * (strength - 1.0)
+    w.tint[ground] *= gain[ground][:, None]
+
+
 def _yard(w: _World, rng: np.random.Generator, placed: list[tuple[float, float, float]]) -> None:
     """A concrete yard: a flat slab (level enough to be safe) with joints and stains, vehicles parked
     in a row along one side (unsafe by geometry). Placed clear of the strips and the discs in `placed`
@@ -533,6 +564,9 @@ def generate_terrain(seed: int, opts: TerrainOptions | None = None) -> SurfaceMe
     looks = np.random.default_rng([seed, 7921])
     if opts.dry > 0 and looks.random() < opts.dry:
         _dry_ground(w, looks)
+    trails = np.random.default_rng([seed, 7951])  # own stream: trails=0 leaves every world as it was
+    if opts.trails > 0 and trails.random() < opts.trails:
+        _trails(w, trails)
     return _to_mesh(w)
 
 

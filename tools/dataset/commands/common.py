@@ -107,6 +107,13 @@ def add_scene_args(p: argparse.ArgumentParser) -> None:
         help="chance, 0..1, that a procedural world's grass and dirt are dry or bare, with vehicle tracks",
     )
     g.add_argument(
+        "--trails",
+        type=float,
+        default=0.0,
+        help="chance, 0..1, that a procedural world's open ground is crossed by a web of trails "
+        "(thin pale or dark paths: a look, labelled as the flat ground they are on)",
+    )
+    g.add_argument(
         "--yards",
         type=int,
         default=0,
@@ -196,6 +203,8 @@ def options(args: argparse.Namespace) -> tuple[LabelOptions, FeatureOptions, Sur
         raise ValueError(f"--rivers must be 0 or more, not {args.rivers}")
     if not 0.0 <= args.dry <= 1.0:
         raise ValueError(f"--dry must be a chance between 0 and 1, not {args.dry}")
+    if not 0.0 <= args.trails <= 1.0:
+        raise ValueError(f"--trails must be a chance between 0 and 1, not {args.trails}")
     if args.yards < 0:
         raise ValueError(f"--yards must be 0 or more, not {args.yards}")
     if args.houses < 0:
@@ -205,6 +214,7 @@ def options(args: argparse.Namespace) -> tuple[LabelOptions, FeatureOptions, Sur
         spacing_m=args.terrain_spacing,
         rivers=args.rivers,
         dry=args.dry,
+        trails=args.trails,
         yards=args.yards,
         houses=args.houses,
     )
