@@ -72,6 +72,7 @@ def build_config(args: argparse.Namespace) -> Config:
 def check_model(path: Path) -> None:
     """A corrupt model or one the pipeline cannot feed stops start-up (exit 2), not the running service."""
     from payload.model.backend import TensorSpec
+    from payload.model.metadata import load_metadata
     from payload.model.reader import load_model
     from payload.perception.preprocess import check_input_spec
 
@@ -80,7 +81,7 @@ def check_model(path: Path) -> None:
         raise ModelError(f"model {path} has {len(graph.inputs)} inputs; the pipeline needs exactly one")
     t = graph.input_tensors()[0]
     try:
-        check_input_spec(TensorSpec(t.name, tuple(t.shape), t.dtype, 0.0, 0))
+        check_input_spec(TensorSpec(t.name, tuple(t.shape), t.dtype, 0.0, 0), load_metadata(path).channels)
     except ModelError as exc:
         raise ModelError(f"model {path}: {exc}") from None
 

@@ -23,7 +23,8 @@ class ModelMetadata:
     """What the pipeline needs to know about a model beyond its tensors.
 
     normalization: the float the network was trained on is `pixel * input_scale + input_offset`
-    for an 8-bit grayscale pixel (0..255). classes: names in output-channel order; a 1-channel
+    for an 8-bit pixel (0..255) of each input channel. channels: 1 (grey) or 3 (RGB, in that order).
+    classes: names in output-channel order; a 1-channel
     logistic head has one name, the class its output is the probability of.
     """
 
@@ -82,6 +83,11 @@ def load_metadata(model_path: str | Path) -> ModelMetadata:
         meta = ModelMetadata(**kwargs)
     except (TypeError, ValueError) as exc:
         raise ModelError(f"model metadata {path}: {exc}") from None
+    if meta.channels not in (1, 3):
+        raise ModelError(
+            f"model metadata {path}: channels {meta.channels!r} must be 1 (grey) or 3 (RGB); "
+            "fix the JSON or re-export it with `python -m tools.model convert`"
+        )
     if meta.safe_class not in meta.classes:
         raise ModelError(
             f"model metadata {path}: safe_class {meta.safe_class!r} is not one of classes "

@@ -195,7 +195,7 @@ class Perception:
         self.meta = meta
         self.cfg = cfg
         self.input_spec = input_spec
-        self.model_h, self.model_w = preprocess.check_input_spec(input_spec)
+        self.model_h, self.model_w = preprocess.check_input_spec(input_spec, meta.channels)
         self.lut = preprocess.input_lut(meta, input_spec)
         self.settings = settings_from_config(cfg, meta)
         self.evaluator = SiteEvaluator(self.settings)
@@ -234,8 +234,8 @@ class Perception:
         if not isinstance(frame, np.ndarray) or frame.ndim not in (2, 3):
             shape = getattr(frame, "shape", type(frame).__name__)
             raise InputError(f"frame must be an HxW or HxWxC image array, got {shape}")
-        gray = preprocess.crop_resize_gray(frame, self.geometry(frame.shape))
-        out = preprocess.apply_lut(gray, self.lut).reshape(self.input_spec.shape)
+        image = preprocess.crop_resize(frame, self.geometry(frame.shape), self.meta.channels)
+        out = preprocess.apply_lut(image, self.lut).reshape(self.input_spec.shape)
         self.last_preprocess_ms = (time.perf_counter() - t0) * 1e3
         return out
 

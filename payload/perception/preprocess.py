@@ -1,4 +1,8 @@
-"""Camera frame (any size, BGR/BGRA or gray, uint8) -> the model's quantized grayscale input.
+"""Camera frame (any size, BGR/BGRA or gray, uint8) -> the model's quantized input, grey or RGB.
+
+Channels: a 1-channel model gets the frame's grey (OpenCV's BT.601 luma), a 3-channel one its colour
+in RGB order (the order `tools.dataset` writes and training reads), as the model's metadata
+`channels` says; a grey frame fed to a colour model is repeated into R, G and B.
 
 Aspect ratio: the largest centred region of the source with the model's aspect ratio is cropped
 (no padding, no stretching), so every model pixel sees real image content and pixel distances are
@@ -97,10 +101,17 @@ def crop_geometry(src_w: int, src_h: int, model_w: int, model_h: int) -> CropGeo
     )
 
 
-def to_gray(frame: np.ndarray) -> np.ndarray:
-    """A uint8 gray (H, W) view/copy of a gray, BGR or BGRA uint8 frame."""
+CHANNELS = (1, 3)  # grey or RGB: what a model's metadata `channels` may say
+
+
+def _check_frame(frame: np.ndarray) -> None:
     if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8:
         raise InputError(f"frame must be a uint8 image array, got {getattr(frame, 'dtype', type(frame))}")
+
+
+def to_gray(frame: np.ndarray) -> np.ndarray:
+    """A uint8 gray (H, W) view/copy of a gray, BGR or BGRA uint8 frame."""
+    _check_frame(frame)
     if frame.ndim == 2:
         return frame
     if frame.ndim == 3 and frame.shape[2] == 1:
@@ -112,34 +123,59 @@ def to_gray(frame: np.ndarray) -> np.ndarray:
     raise InputError(f"frame shape {frame.shape}: expected HxW gray, HxWx3 BGR or HxWx4 BGRA")
 
 
-def crop_resize_gray(frame: np.ndarray, geo: CropGeometry) -> np.ndarray:
-    """Crop, convert to gray and resize to (model_h, model_w) uint8, exactly as `geo` maps."""
+def to_rgb(frame: np.ndarray) -> np.ndarray:
+    """A uint8 RGB (H, W, 3) copy of a gray, BGR or BGRA uint8 frame (gray repeated in R, G and B)."""
+    _check_frame(frame)
+    if frame.ndim == 2 or (frame.ndim == 3 and frame.shape[2] == 1):
+        return cv2.cvtColor(np.ascontiguousarray(frame.reshape(frame.shape[:2])), cv2.COLOR_GRAY2RGB)
+    if frame.ndim == 3 and frame.shape[2] == 3:
+        return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+    if frame.ndim == 3 and frame.shape[2] == 4:
+        return cv2.cvtColor(frame, cv2.COLOR_BGRA2RGB)
+    raise InputError(f"frame shape {frame.shape}: expected HxW gray, HxWx3 BGR or HxWx4 BGRA")
+
+
+def crop_resize(frame: np.ndarray, geo: CropGeometry, channels: int = 1) -> np.ndarray:
+    """Crop, convert to gray (channels 1: (model_h, model_w)) or RGB (channels 3: (model_h, model_w, 3))
+    and resize, uint8, exactly as `geo` maps; each RGB plane is resized as a gray frame would be."""
     if frame.shape[0] != geo.src_h or frame.shape[1] != geo.src_w:
         got = f"{frame.shape[1]}x{frame.shape[0]}"
         raise InputError(f"frame is {got}, the crop geometry is for {geo.src_w}x{geo.src_h}")
+    if channels not in CHANNELS:
+        raise ModelError(f"model channels {channels}: expected 1 (grey) or 3 (RGB)")
     crop = frame[geo.y0 : geo.y0 + geo.crop_h, geo.x0 : geo.x0 + geo.crop_w]
-    gray = to_gray(crop)
+    img = to_gray(crop) if channels == 1 else to_rgb(crop)
     size = (geo.model_w, geo.model_h)
     if geo.k > 1:
-        gray = cv2.resize(gray, (geo.crop_w // geo.k, geo.crop_h // geo.k), interpolation=cv2.INTER_AREA)
-    if gray.shape[1] != geo.model_w or gray.shape[0] != geo.model_h:
-        gray = cv2.resize(gray, size, interpolation=cv2.INTER_LINEAR)
-    return np.ascontiguousarray(gray)
+        img = cv2.resize(img, (geo.crop_w // geo.k, geo.crop_h // geo.k), interpolation=cv2.INTER_AREA)
+    if img.shape[1] != geo.model_w or img.shape[0] != geo.model_h:
+        img = cv2.resize(img, size, interpolation=cv2.INTER_LINEAR)
+    return np.ascontiguousarray(img)
 
 
-def check_input_spec(spec: TensorSpec) -> tuple[int, int]:
-    """(height, width) of an 8-bit, fixed-shape, 1-channel NHWC/NHW input; ModelError otherwise."""
+def check_input_spec(spec: TensorSpec, channels: int = 1) -> tuple[int, int]:
+    """(height, width) of an 8-bit, fixed-shape NHWC input with `channels` channels (1: NHW too, the
+    model's metadata says how many); ModelError otherwise."""
     dtype = np.dtype(spec.dtype)
     if dtype not in (np.dtype(np.uint8), np.dtype(np.int8)):
         raise ModelError(f"model input {spec.name!r} is {dtype}, expected 8-bit (uint8/int8) quantized input")
     shape = tuple(spec.shape)
     if any(int(d) < 1 for d in shape):
         raise ModelError(f"model input {spec.name!r} has a dynamic shape {shape}; a fixed shape is required")
-    if len(shape) == 4 and shape[0] == 1 and shape[3] == 1:
+    if channels not in CHANNELS:
+        raise ModelError(f"model metadata says channels {channels}: expected 1 (grey) or 3 (RGB)")
+    if len(shape) == 4 and shape[0] == 1 and shape[3] == channels:
         return int(shape[1]), int(shape[2])
-    if len(shape) == 3 and shape[0] == 1:
+    if len(shape) == 3 and shape[0] == 1 and channels == 1:
         return int(shape[1]), int(shape[2])
-    raise ModelError(f"model input {spec.name!r} shape {shape}: expected [1, H, W, 1] grayscale")
+    if len(shape) == 4 and shape[0] == 1 and shape[3] in CHANNELS:
+        raise ModelError(
+            f"model input {spec.name!r} has {shape[3]} channel{'s' if shape[3] != 1 else ''} but its "
+            f"metadata says channels {channels}; "
+            "fix the JSON beside the model or re-export it with `python -m tools.model convert`"
+        )
+    kind = "grayscale" if channels == 1 else "RGB"
+    raise ModelError(f"model input {spec.name!r} shape {shape}: expected [1, H, W, {channels}] {kind}")
 
 
 def input_lut(meta: ModelMetadata, spec: TensorSpec) -> np.ndarray:
@@ -154,6 +190,6 @@ def input_lut(meta: ModelMetadata, spec: TensorSpec) -> np.ndarray:
     return np.clip(q, info.min, info.max).astype(dtype)
 
 
-def apply_lut(gray: np.ndarray, lut: np.ndarray) -> np.ndarray:
-    """Map a uint8 image through a 256-entry uint8/int8 table."""
-    return cv2.LUT(gray, lut.view(np.uint8)).view(lut.dtype)
+def apply_lut(image: np.ndarray, lut: np.ndarray) -> np.ndarray:
+    """Map a uint8 image (gray or RGB: every channel alike) through a 256-entry uint8/int8 table."""
+    return cv2.LUT(image, lut.view(np.uint8)).view(lut.dtype)

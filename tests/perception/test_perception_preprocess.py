@@ -14,9 +14,10 @@ from payload.perception.preprocess import (
     apply_lut,
     check_input_spec,
     crop_geometry,
-    crop_resize_gray,
+    crop_resize,
     input_lut,
     to_gray,
+    to_rgb,
 )
 
 sizes = st.integers(min_value=8, max_value=4000)
@@ -85,7 +86,7 @@ def test_resize_follows_the_coordinate_map(src, axis):
 
     line = ramp(np.arange(n, dtype=np.float64)).round()
     img = np.broadcast_to(line[None, :] if axis == 1 else line[:, None], (sh, sw)).astype(np.uint8)
-    out = crop_resize_gray(np.ascontiguousarray(img), g).astype(np.float64)
+    out = crop_resize(np.ascontiguousarray(img), g).astype(np.float64)
     xs, ys = np.meshgrid(np.arange(mw), np.arange(mh))
     u, v = g.to_source(xs, ys)
     err = (out - ramp(u if axis == 1 else v))[1:-1, 1:-1]  # the outermost pixels clamp at the border
@@ -106,6 +107,55 @@ def test_gray_conversions():
         to_gray(np.zeros((4, 5), np.float32))
     with pytest.raises(InputError, match="shape"):
         to_gray(np.zeros((4, 5, 2), np.uint8))
+
+
+def test_rgb_conversions():
+    """Colour models get RGB: BGR(A) frames swapped, a gray frame repeated into all three."""
+    bgr = np.zeros((4, 5, 3), np.uint8)
+    bgr[..., 2] = 255  # pure red in OpenCV's BGR
+    bgr[..., 0] = 10
+    assert to_rgb(bgr)[0, 0].tolist() == [255, 0, 10]
+    bgra = np.dstack([bgr, np.full((4, 5), 7, np.uint8)])
+    assert np.array_equal(to_rgb(bgra), to_rgb(bgr))
+    gray = np.arange(20, dtype=np.uint8).reshape(4, 5)
+    assert np.array_equal(to_rgb(gray), np.dstack([gray] * 3))
+    assert np.array_equal(to_rgb(gray[:, :, None]), np.dstack([gray] * 3))
+    with pytest.raises(InputError, match="uint8"):
+        to_rgb(np.zeros((4, 5, 3), np.float32))
+    with pytest.raises(InputError, match="shape"):
+        to_rgb(np.zeros((4, 5, 2), np.uint8))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(8, 300),
+    st.integers(8, 300),
+    st.integers(4, 96),
+    st.integers(4, 96),
+    st.integers(0, 2**32 - 1),
+)
+def test_rgb_crop_resize_is_the_gray_path_on_each_plane(sw, sh, mw, mh, seed):
+    """A colour model's input is, plane by plane, exactly what a gray model would get from that
+    plane alone: the crop, box average and bilinear step are the same map for every channel."""
+    rng = np.random.default_rng(seed)
+    bgr = rng.integers(0, 256, (sh, sw, 3), dtype=np.uint8)
+    g = crop_geometry(sw, sh, mw, mh)
+    rgb = crop_resize(bgr, g, 3)
+    assert rgb.shape == (mh, mw, 3) and rgb.dtype == np.uint8
+    for c, plane in enumerate((2, 1, 0)):  # R, G, B come from OpenCV's channels 2, 1, 0
+        assert np.array_equal(rgb[..., c], crop_resize(np.ascontiguousarray(bgr[..., plane]), g, 1))
+
+
+def test_crop_resize_channels_other_than_grey_or_rgb_are_refused():
+    g = crop_geometry(32, 32, 16, 16)
+    with pytest.raises(ModelError, match=r"expected 1 \(grey\) or 3 \(RGB\)"):
+        crop_resize(np.zeros((32, 32, 3), np.uint8), g, 2)
+
+
+def test_apply_lut_maps_every_rgb_channel_alike():
+    lut = (255 - np.arange(256)).astype(np.uint8)
+    img = np.array([[[0, 100, 255]]], np.uint8)
+    assert apply_lut(img, lut).tolist() == [[[255, 155, 0]]]
 
 
 @settings(max_examples=100, deadline=None)
@@ -154,7 +204,20 @@ def test_check_input_spec():
         check_input_spec(spec(dtype=np.float32))
     with pytest.raises(ModelError, match="dynamic"):
         check_input_spec(spec(shape=(1, -1, -1, 1)))
-    with pytest.raises(ModelError, match="grayscale"):
+    with pytest.raises(ModelError, match="has 3 channels but its metadata says channels 1"):
         check_input_spec(spec(shape=(1, 64, 64, 3)))
+    with pytest.raises(ModelError, match="grayscale"):
+        check_input_spec(spec(shape=(1, 64, 64, 2)))
     with pytest.raises(ModelError, match="quantization"):
         input_lut(ModelMetadata(), spec(scale=0.0))
+
+
+def test_check_input_spec_for_a_colour_model():
+    """The metadata's channels decide: [1, H, W, 3] is right for channels 3, a gray input is not."""
+    assert check_input_spec(spec(shape=(1, 64, 96, 3)), 3) == (64, 96)
+    with pytest.raises(ModelError, match="has 1 channel but its metadata says channels 3"):
+        check_input_spec(spec(shape=(1, 64, 64, 1)), 3)
+    with pytest.raises(ModelError, match="RGB"):
+        check_input_spec(spec(shape=(1, 64, 64)), 3)
+    with pytest.raises(ModelError, match="channels 2"):
+        check_input_spec(spec(shape=(1, 64, 64, 2)), 2)
