@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -51,6 +52,26 @@ def test_layout_and_index(built: Path) -> None:
         for key in ("fx", "fy", "cx", "cy", "cam_x", "cam_y", "cam_z"):
             assert key in r
     assert (built / "contact_sheet.png").is_file() and (built / "dataset.json").is_file()
+
+
+def test_a_colour_build_writes_rgb_images_with_the_same_masks_and_poses(tmp_path: Path) -> None:
+    """`--colour` (with the camera effects) writes 3-channel PNGs, says so in dataset.json, and draws
+    the same views and masks as the gray build of the same seed: only the image's channels differ."""
+    opts = ["--count", "3", "--seed", "6", "--workers", "1", "--camera-effects", *SMALL]
+    assert main(["build", "--out", str(tmp_path / "g"), *opts]) == 0
+    assert main(["build", "--out", str(tmp_path / "c"), *opts, "--colour"]) == 0
+    assert json.loads((tmp_path / "c" / "dataset.json").read_text())["channels"] == 3
+    assert json.loads((tmp_path / "g" / "dataset.json").read_text())["channels"] == 1
+    gray_rows = list(csv.DictReader((tmp_path / "g" / "index.csv").read_text().splitlines()))
+    rows = list(csv.DictReader((tmp_path / "c" / "index.csv").read_text().splitlines()))
+    assert [r["cam_x"] for r in rows] == [r["cam_x"] for r in gray_rows]
+    for r in rows:
+        image = cv2.imread(str(tmp_path / "c" / r["image"]), cv2.IMREAD_UNCHANGED)
+        assert image.shape == (64, 64, 3)
+        assert not np.array_equal(image[..., 0], image[..., 2])  # real colour, not gray thrice
+        masks = [cv2.imread(str(tmp_path / d / r["mask"]), cv2.IMREAD_UNCHANGED) for d in ("c", "g")]
+        assert np.array_equal(*masks)
+    assert cv2.imread(str(tmp_path / "c" / "contact_sheet.png"), cv2.IMREAD_UNCHANGED).ndim == 3
 
 
 def test_camera_pose_in_index_reprojects_the_target(built: Path) -> None:
@@ -141,6 +162,8 @@ def test_videos_with_an_empty_or_foreign_sites_file_is_one_line(tmp_path: Path, 
         (["--houses", "-1"], "--houses must be 0 or more"),
         (["--rivers", "-2"], "--rivers must be 0 or more"),
         (["--glints", "-0.1"], "--glints must be a share between 0 and 1"),
+        (["--colour"], "--colour needs --camera-effects"),
+        (["--trails", "2"], "--trails must be a chance between 0 and 1"),
     ],
 )
 def test_bad_terrain_looks_are_one_line_and_write_nothing(tmp_path: Path, capsys, args, says) -> None:

@@ -92,3 +92,53 @@ def test_spread_draws_evenly_from_the_whole_list(n, count):
     assert chosen == sorted(set(chosen)) and chosen[0] == 0
     if 0 < count < n:
         assert chosen[-1] >= n - n // count - 1  # reaches the end of the list, not just its head
+
+
+def _colour_copy(src, dst):
+    """`src` (a gray toy data set) with every image written as a tinted RGB PNG."""
+    import shutil
+
+    shutil.copytree(src, dst)
+    for img in (dst / "images").glob("*.png"):
+        g = cv2.imread(str(img), cv2.IMREAD_GRAYSCALE)
+        cv2.imwrite(str(img), np.dstack([g // 2, g, 255 - g]))  # B, G, R
+    return dst
+
+
+def test_colour_images_read_as_rgb_and_gray_as_gray(tmp_path, toy):
+    colour = _colour_copy(toy, tmp_path / "colour")
+    s = ds.load_samples(colour)[0]
+    rgb = ds.read_image(s.image, 3)
+    g = ds.read_image(ds.load_samples(toy)[0].image, 1)
+    assert rgb.shape == (*g.shape, 3)
+    assert np.array_equal(rgb[..., 0], 255 - g) and np.array_equal(rgb[..., 2], g // 2)  # R, B in RGB order
+    assert ds.image_channels(ds.load_samples(colour)) == 3
+    assert ds.image_channels(ds.load_samples(toy)) == 1
+
+
+def test_gray_and_colour_data_sets_do_not_mix(tmp_path, toy):
+    colour = _colour_copy(toy, tmp_path / "colour")
+    with pytest.raises(ds.DatasetError, match="mix gray and colour"):
+        ds.image_channels(ds.load_samples([toy, colour]))
+
+
+def test_a_gray_first_kernel_warms_an_rgb_network_as_the_gray_one_on_luma():
+    """warm_weights: a [3, 3, 1, f] kernel becomes [3, 3, 3, f] so that the RGB convolution of any
+    patch equals the gray convolution of its luma (the weights the gray data sets used); every
+    other weight is passed on as it is, and a shape it cannot map is a one-line error."""
+    from tools.dataset.render import LUMA
+    from tools.model.train import warm_weights
+
+    rng = np.random.default_rng(0)
+    kernel, bias = rng.normal(size=(3, 3, 1, 8)), rng.normal(size=8)
+    rgb_kernel, same_bias = warm_weights([kernel, bias], [np.zeros((3, 3, 3, 8)), np.zeros(8)])
+    assert rgb_kernel.shape == (3, 3, 3, 8) and same_bias is bias
+    patch = rng.random((3, 3, 3))
+    luma = patch @ LUMA.astype(np.float64)
+    np.testing.assert_allclose(
+        np.einsum("hwc,hwcf->f", patch, rgb_kernel), np.einsum("hw,hwf->f", luma, kernel[:, :, 0]), rtol=1e-6
+    )
+    with pytest.raises(ValueError, match="weight 1 is"):
+        warm_weights([kernel, bias], [np.zeros((3, 3, 3, 8)), np.zeros(4)], "old.keras")
+    with pytest.raises(ValueError, match="2 weight arrays, this network has 1"):
+        warm_weights([kernel, bias], [np.zeros((3, 3, 3, 8))], "old.keras")

@@ -123,9 +123,21 @@ def _train_args(data, out, epochs, extra=()):
     return args
 
 
+def _convert_64(keras_path, data, tflite):
+    """`tools.model convert` of `keras_path` at 64x64 with `data`; returns the .tflite path."""
+    from tools.model import convert
+
+    p = argparse.ArgumentParser()
+    convert.add_arguments(p)
+    cargs = p.parse_args([str(keras_path), "--data", str(data), "--out", str(tflite), "--size", "64", "64"])
+    cargs.argv = []
+    assert convert.main(cargs) == 0
+    return tflite
+
+
 @pytest.mark.slow
 def test_train_resume_convert_pipeline(tmp_path):
-    from tools.model import convert, train
+    from tools.model import train
 
     data = write_toy_dataset(tmp_path / "data", {"train": 6, "test": 2, "representative": 2}, 64, seed=1)
     out = tmp_path / "train"
@@ -141,15 +153,7 @@ def test_train_resume_convert_pipeline(tmp_path):
     assert record["normalization"]["input_scale"] == pytest.approx(1 / 255)
     assert record["crop"] == [32, 32] and record["data"]["counts"]["train"] == 6
 
-    p = argparse.ArgumentParser()
-    convert.add_arguments(p)
-    tflite = tmp_path / "m.tflite"
-    cargs = p.parse_args(
-        [str(out / "best.keras"), "--data", str(data), "--out", str(tflite), "--size", "64", "64"]
-    )
-    cargs.argv = []
-    assert convert.main(cargs) == 0
-    meta = load_metadata(tflite)
+    meta = load_metadata(_convert_64(out / "best.keras", data, tmp_path / "m.tflite"))
     assert (meta.input_height, meta.input_width, meta.classes) == (64, 64, ("danger", "safe"))
     checks = meta.extra["checks"]
     assert checks["emulator_vs_builtin_ref"]["exact"] is True
@@ -157,6 +161,39 @@ def test_train_resume_convert_pipeline(tmp_path):
     assert checks["edgetpu"]["first_cpu_op"] == "SOFTMAX"
     assert "trained on 32x32 crops" in meta.extra["note"]
     assert "0.8 quantile" in meta.extra["representative"]  # trimmed calibration is the default
+
+
+@pytest.mark.slow
+def test_colour_data_train_a_colour_model_from_gray_weights_and_convert_it(tmp_path):
+    """RGB data sets (`--colour` builds) give a 3-channel network, warm-started from a gray one (its
+    first kernel spread by the luma weights, so the start is the gray model on luma), and a
+    converted model whose metadata says channels 3 and whose emulator output is BUILTIN_REF's."""
+    import cv2
+
+    from tools.dataset.render import LUMA
+    from tools.model import train
+
+    data = write_toy_dataset(tmp_path / "data", {"train": 4, "test": 2, "representative": 2}, 64, seed=3)
+    for img in (data / "images").glob("*.png"):
+        g = cv2.imread(str(img), cv2.IMREAD_GRAYSCALE)
+        cv2.imwrite(str(img), np.dstack([g // 2, g, 255 - g]))
+    gray = build_unet(preset("3stage", height=32, width=32, alpha=0.1, batch_size=None), seed=4)
+    init = tmp_path / "gray.keras"
+    gray.save(init)
+    colour = build_unet(preset("3stage", height=32, width=32, alpha=0.1, batch_size=None, channels=3), seed=5)
+    colour.set_weights(train.warm_weights(gray.get_weights(), colour.get_weights()))
+    rgb = np.random.default_rng(6).random((1, 32, 32, 3), np.float32)
+    np.testing.assert_allclose(np.asarray(colour(rgb)), np.asarray(gray(rgb @ LUMA)[..., :]), atol=1e-5)
+
+    out = tmp_path / "train"
+    args = _train_args(data, out, epochs=1, extra=["--init-from", str(init)])
+    args.runs = 1
+    assert train.main(args) == 0
+    assert json.loads((out / "best.train.json").read_text())["data"]["channels"] == 3
+    meta = load_metadata(_convert_64(out / "best.keras", data, tmp_path / "c.tflite"))
+    assert meta.channels == 3
+    assert meta.extra["checks"]["emulator_vs_builtin_ref"]["exact"] is True
+    assert meta.extra["checks"]["test_split"]["images"] == 2
 
 
 def test_concat_range_equalization_is_float_exact_and_balances_ranges():

@@ -79,6 +79,8 @@ class CameraEffects:
     noise_sigma: tuple[float, float] = (0.0, 0.035)
     jpeg_prob: float = 0.6
     jpeg_quality: tuple[int, int] = (25, 95)
+    white_balance: float = 1.2  # colour images: each channel's gain within [1/x, x] (log-uniform)
+    saturation: tuple[float, float] = (0.6, 1.3)  # colour images: chroma scaled by this
 
 
 def random_gray(rgb: np.ndarray, rng: np.random.Generator, opts: CameraEffects) -> np.ndarray:
@@ -93,18 +95,49 @@ def random_gray(rgb: np.ndarray, rng: np.random.Generator, opts: CameraEffects) 
     return (rgb @ w.astype(np.float32)).astype(np.float32)
 
 
+def random_colour(rgb: np.ndarray, rng: np.random.Generator, opts: CameraEffects) -> np.ndarray:
+    """RGB in [0, 1] as another camera might render it: white-balance gains per channel and a
+    saturation change (for colour data sets; `random_gray` is the grey counterpart)."""
+    gains = np.exp(rng.uniform(-1.0, 1.0, 3) * np.log(opts.white_balance)).astype(np.float32)
+    out = rgb.astype(np.float32) * gains
+    luma = (out @ LUMA.astype(np.float32))[..., None]
+    return luma + (out - luma) * np.float32(rng.uniform(*opts.saturation))
+
+
+def camera_image(
+    rgb: np.ndarray, rng: np.random.Generator, opts: CameraEffects, *, colour: bool = False
+) -> np.ndarray:
+    """One random camera's picture of a rendered RGB view in [0, 1]: grey [H, W] (random colour-to-grey
+    weights) or, with `colour`, RGB [H, W, 3] (random white balance and saturation), then the
+    camera effects."""
+    base = random_colour(rgb, rng, opts) if colour else random_gray(rgb, rng, opts)
+    return camera_effects(base, rng, opts)
+
+
+def to_png(image: np.ndarray) -> np.ndarray:
+    """[0, 1] grey [H, W] or RGB [H, W, 3] to the 8-bit array `cv2.imwrite` writes (BGR order)."""
+    out = to_uint8(image)
+    return cv2.cvtColor(out, cv2.COLOR_RGB2BGR) if out.ndim == 3 else out
+
+
 def _low_frequency(rng: np.random.Generator, shape: tuple[int, int], cells: int) -> np.ndarray:
     small = rng.random((cells, cells)).astype(np.float32)
     return cv2.resize(small, (shape[1], shape[0]), interpolation=cv2.INTER_CUBIC)
 
 
-def camera_effects(gray: np.ndarray, rng: np.random.Generator, opts: CameraEffects) -> np.ndarray:
-    """Apply one random draw of `opts` to a gray image in [0, 1]; returns [0, 1] float32."""
-    h, w = gray.shape
-    out = gray.astype(np.float32)
+def camera_effects(image: np.ndarray, rng: np.random.Generator, opts: CameraEffects) -> np.ndarray:
+    """Apply one random draw of `opts` to a gray [H, W] or RGB [H, W, 3] image in [0, 1] (the same
+    light, blur and compression on every channel, noise per channel); returns [0, 1] float32."""
+    h, w = image.shape[:2]
+    out = image.astype(np.float32)
+
+    def per_pixel(a: np.ndarray) -> np.ndarray:  # an [H, W] factor for every channel
+        return a[..., None] if out.ndim == 3 else a
+
     if rng.random() < opts.cloud_shadow_prob:
         field = np.clip(_low_frequency(rng, (h, w), int(rng.integers(2, 5))), 0, 1)
-        out = out * (1.0 - rng.uniform(0.2, 0.5) * (field > rng.uniform(0.4, 0.7)).astype(np.float32))
+        shade = 1.0 - rng.uniform(0.2, 0.5) * (field > rng.uniform(0.4, 0.7)).astype(np.float32)
+        out = out * per_pixel(shade)
         out = cv2.GaussianBlur(out, (0, 0), 1.0)
     out = out * rng.uniform(*opts.exposure)
     mean = float(out.mean())
@@ -112,7 +145,7 @@ def camera_effects(gray: np.ndarray, rng: np.random.Generator, opts: CameraEffec
     out = np.clip(out, 0.0, 1.0) ** rng.uniform(*opts.gamma)
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     r2 = ((xx - w / 2) ** 2 + (yy - h / 2) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)
-    out = out * (1.0 - rng.uniform(*opts.vignetting) * r2)
+    out = out * per_pixel(1.0 - rng.uniform(*opts.vignetting) * r2)
     if rng.random() < opts.haze_prob:
         a = rng.uniform(*opts.haze)
         out = out * (1 - a) + a * rng.uniform(0.7, 1.0)
@@ -129,7 +162,10 @@ def camera_effects(gray: np.ndarray, rng: np.random.Generator, opts: CameraEffec
     out = np.clip(out, 0.0, 1.0)
     if rng.random() < opts.jpeg_prob:
         q = int(rng.integers(opts.jpeg_quality[0], opts.jpeg_quality[1] + 1))
-        ok, buf = cv2.imencode(".jpg", to_uint8(out), [cv2.IMWRITE_JPEG_QUALITY, q])
-        if ok:
+        ok, buf = cv2.imencode(".jpg", to_png(out), [cv2.IMWRITE_JPEG_QUALITY, q])
+        if ok and out.ndim == 3:
+            back = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+            out = back.astype(np.float32) / 255.0
+        elif ok:
             out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE).astype(np.float32) / 255.0
     return out

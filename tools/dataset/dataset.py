@@ -16,11 +16,10 @@ import numpy as np
 from .augment import (
     AugmentOptions,
     CameraEffects,
-    camera_effects,
+    camera_image,
     photometric,
-    random_gray,
     sample_lighting,
-    to_uint8,
+    to_png,
 )
 from .camera import Camera, CameraOptions, camera_from_target
 from .progress import progress
@@ -49,6 +48,7 @@ class BuildOptions:
     camera_effects: bool = False  # random grey weights + real-camera effects instead of `photometric`
     min_hit_fraction: float = 0.0  # redraw cameras whose view sees less terrain than this
     effects: CameraEffects = field(default_factory=CameraEffects)
+    colour: bool = False  # RGB images (random white balance and saturation; needs camera_effects)
 
 
 def assign_splits(count: int, seed: int, test: float, representative: float) -> list[str]:
@@ -109,7 +109,7 @@ def render_pair(
     else:  # no draw saw enough surface: keep the one that saw most (its hit_fraction says so)
         cam, meta, view, light = best
     if opts.augment and opts.camera_effects:
-        gray = camera_effects(random_gray(view.color, rng, opts.effects), rng, opts.effects)
+        gray = camera_image(view.color, rng, opts.effects, colour=opts.colour)
     else:
         gray = view.gray()
         if opts.augment:
@@ -130,7 +130,7 @@ def render_pair(
         "safe_fraction": float((mask > 0).mean()),
         "hit_fraction": float(view.hit.mean()),
     }
-    return to_uint8(gray), mask, record
+    return to_png(gray), mask, record
 
 
 _JOB: tuple[Renderer, LabelledScene, BuildOptions, Path] | None = None  # the scene being rendered
@@ -188,7 +188,8 @@ def build(
             row["seed"] = opts.seed
             rows.append(row)
             if len(sheet) < opts.contact_columns:
-                sheet.append((cv2.imread(str(out / row["image"]), 0), cv2.imread(str(out / row["mask"]), 0)))
+                image = cv2.imread(str(out / row["image"]), cv2.IMREAD_UNCHANGED)
+                sheet.append((image, cv2.imread(str(out / row["mask"]), cv2.IMREAD_GRAYSCALE)))
         index += n
     _write_index(out, rows)
     _write_meta(out, rows, opts, command, [t.source for t in ground_bank or []])
@@ -212,7 +213,8 @@ def _write_meta(out: Path, rows: list[dict], opts: BuildOptions, command: str, t
         "splits": counts,
         "sources": sorted({r["source"] for r in rows}),
         "mask_values": {"safe": 255, "unsafe": 0},
-        "image": "8-bit gray PNG",
+        "image": "8-bit RGB PNG" if opts.colour else "8-bit gray PNG",
+        "channels": 3 if opts.colour else 1,
         "below_min_hit_fraction": sum(r["hit_fraction"] < opts.min_hit_fraction for r in rows),
         "options": asdict(opts),
         "real_textures": textures,
@@ -223,11 +225,17 @@ def _write_meta(out: Path, rows: list[dict], opts: BuildOptions, command: str, t
 
 def contact_sheet(pairs: list[tuple[np.ndarray, np.ndarray]], tile: int = 192) -> np.ndarray:
     """Images on the top row, their masks below (as in the paper's example figure)."""
-    top = [cv2.resize(im, (tile, tile), interpolation=cv2.INTER_AREA) for im, _ in pairs]
-    bottom = [cv2.resize(m, (tile, tile), interpolation=cv2.INTER_NEAREST) for _, m in pairs]
-    gap = np.full((tile, 4), 128, dtype=np.uint8)
+    colour = any(im.ndim == 3 for im, _ in pairs)
+
+    def shown(a: np.ndarray) -> np.ndarray:
+        return cv2.cvtColor(a, cv2.COLOR_GRAY2BGR) if colour and a.ndim == 2 else a
+
+    top = [shown(cv2.resize(im, (tile, tile), interpolation=cv2.INTER_AREA)) for im, _ in pairs]
+    bottom = [shown(cv2.resize(m, (tile, tile), interpolation=cv2.INTER_NEAREST)) for _, m in pairs]
+    gap = shown(np.full((tile, 4), 128, dtype=np.uint8))
 
     def row(tiles: list[np.ndarray]) -> np.ndarray:
         return np.concatenate([x for t in tiles for x in (t, gap)][:-1], axis=1)
 
-    return np.concatenate([row(top), np.full((4, row(top).shape[1]), 128, np.uint8), row(bottom)], axis=0)
+    between = shown(np.full((4, row(top).shape[1]), 128, np.uint8))
+    return np.concatenate([row(top), between, row(bottom)], axis=0)

@@ -23,7 +23,7 @@ import numpy as np
 
 from tools.model.samples import DEFAULT_UNSAFE
 
-from .augment import CameraEffects, camera_effects, random_gray, to_uint8
+from .augment import CameraEffects, camera_image, to_png, to_uint8
 from .camera import Camera, CameraOptions, camera_from_target, intrinsics
 from .dataset import _write_index, assign_splits, contact_sheet
 from .ortho import OrthoLabels, OrthoScene, matching_regions, names_any
@@ -51,6 +51,7 @@ class OrthoBuildOptions:
     representative_fraction: float = 0.03
     mark_default: bool = False  # write DEFAULT_UNSAFE where the unsafe label is the file's default
     effects: CameraEffects = field(default_factory=CameraEffects)
+    colour: bool = False  # RGB images (random white balance and saturation) instead of grey
 
 
 def _aim(scene: OrthoScene, rng: np.random.Generator, pool: np.ndarray) -> np.ndarray | None:
@@ -126,13 +127,13 @@ def render_ortho_pair(
     """(8-bit gray image, 0/255 mask, index record) for one random view (`sample_view`)."""
     cam, meta = sample_view(scene, rng, opts, focus)
     view = scene.render(cam)
-    gray = camera_effects(random_gray(view.color, rng, opts.effects), rng, opts.effects)
+    image = camera_image(view.color, rng, opts.effects, colour=opts.colour)
     mask = view.mask()
     record = {"source": scene.source, **cam.as_record(), **meta, "safe_fraction": float((mask > 0).mean())}
     if opts.mark_default:
         mask = mark_default(mask, view.hit, scene.drawn_view(cam))
         record["default_fraction"] = float((mask == DEFAULT_UNSAFE).mean())
-    return to_uint8(gray), mask, record
+    return to_png(image), mask, record
 
 
 def mark_default(mask: np.ndarray, hit: np.ndarray, drawn: np.ndarray) -> np.ndarray:
@@ -205,7 +206,8 @@ def build_ortho(
         "sources": sorted({r["source"] for r in rows}),
         "label_files": [str(s.path) for s in scenes],
         "mask_values": {"safe": 255, "unsafe": 0},
-        "image": "8-bit gray PNG",
+        "image": "8-bit RGB PNG" if opts.colour else "8-bit gray PNG",
+        "channels": 3 if opts.colour else 1,
         "options": asdict(opts),
         "command": command,
     }

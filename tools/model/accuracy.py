@@ -33,8 +33,8 @@ def split_accuracy(
     runner = open_backend(model, backend)
     hits = total = safe_hit = safe_all = unsafe_hit = unsafe_all = 0
     for s in samples:
-        img, truth = ds.read_gray(s.image), ds.read_mask(s.mask) > 0.5
-        out = runner.infer(img[:, :, None]).probabilities
+        img, truth = ds.read_image(s.image, meta.channels), ds.read_mask(s.mask) > 0.5
+        out = runner.infer(img if img.ndim == 3 else img[:, :, None]).probabilities
         pred = (out[..., safe_i] >= ts) & (out[..., danger_i] < td)
         hits += int((pred == truth).sum())
         total += truth.size

@@ -62,10 +62,11 @@ def _names(dirs: Path | list[Path]) -> str:
 
 
 def load_images(
-    chosen: list[ds.Sample], height: int, width: int
+    chosen: list[ds.Sample], height: int, width: int, channels: int = 1
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """uint8 images and bool masks of `chosen`, fitted to height x width."""
-    images = [ds.fit_to(ds.read_gray(s.image), height, width) for s in chosen]
+    """uint8 images (gray [H, W] or RGB [H, W, 3], as `channels` says) and bool masks of `chosen`,
+    fitted to height x width."""
+    images = [ds.fit_to(ds.read_image(s.image, channels), height, width) for s in chosen]
     masks = [ds.fit_to(ds.read_mask(s.mask), height, width, nearest=True) for s in chosen]
     return images, masks
 
@@ -108,7 +109,8 @@ def convert(
         rep_split = "representative+train"
         pool = ds.split(all_samples, "representative") + ds.split(all_samples, "train")
     rep = ds.spread(pool, representative_count)
-    rep_images, _ = load_images(rep, height, width)
+    channels = int(model.inputs[0].shape[-1])
+    rep_images, _ = load_images(rep, height, width, channels)
     factors: dict[str, float] = {}
     if equalize:
         from tools.model.equalize import equalize_concat_ranges
@@ -116,7 +118,7 @@ def convert(
         probe = np.stack(
             [im.astype(np.float32) * np.float32(scale) + np.float32(offset) for im in rep_images[:8]]
         )
-        factors = equalize_concat_ranges(model, probe[..., None])
+        factors = equalize_concat_ranges(model, probe if probe.ndim == 4 else probe[..., None])
     calibration = f"{len(rep)} images of split '{rep_split}' of {_names(data_dir)} plus a 0..255 ramp"
     if calibration_quantile is not None and len(rep_images) > 1:
         from tools.model.quantize import activation_maxima, trimmed_selection
@@ -156,7 +158,7 @@ def convert(
         name=name or out_path.stem,
         input_height=height,
         input_width=width,
-        channels=int(model.inputs[0].shape[-1]),
+        channels=channels,
         input_scale=scale,
         input_offset=offset,
         classes=classes,
@@ -172,7 +174,7 @@ def convert(
     test = [s for s in all_samples if s.split == "test"]
     checks: dict[str, Any] = {}
     if exact_images > 0:
-        ex_images, _ = load_images(ds.spread(test or rep, exact_images), height, width)
+        ex_images, _ = load_images(ds.spread(test or rep, exact_images), height, width, channels)
         try:
             exact = verify.emulator_vs_reference(out_path, ex_images)
             checks["emulator_vs_builtin_ref"] = {**exact.__dict__, "exact": exact.exact}
@@ -180,7 +182,7 @@ def convert(
             checks["emulator_vs_builtin_ref"] = {"exact": False, "error": f"{type(exc).__name__}: {exc}"}
     if test:
         chosen = ds.spread(test, agreement_images)
-        images, masks = load_images(chosen, height, width)
+        images, masks = load_images(chosen, height, width, channels)
         safe_index = classes.index("safe")
         agree = verify.agreement(
             out_path,

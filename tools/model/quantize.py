@@ -27,15 +27,15 @@ def ramp_like(image: np.ndarray) -> np.ndarray:
     input quantization is the pixel mapping itself (scale = input_scale, zero point from offset)
     and a raw camera byte can be fed without re-quantizing.
     """
-    h, w = image.shape[:2]
+    w = image.shape[1]
     row = np.rint(np.linspace(0, 255, w)).astype(np.uint8)
-    return np.broadcast_to(row, (h, w)).reshape(image.shape).copy()
+    return np.broadcast_to(row.reshape(1, w, *([1] * (image.ndim - 2))), image.shape).copy()
 
 
 def representative_from_images(
     images: Iterable[np.ndarray], input_scale: float, input_offset: float, *, anchor_range: bool = True
 ) -> Representative:
-    """A representative-dataset callable from 8-bit [H, W] or [H, W, 1] images (plus a 0..255 ramp)."""
+    """A representative-dataset callable from 8-bit [H, W] or [H, W, C] images (plus a 0..255 ramp)."""
     frames = [np.asarray(im) for im in images]
     if anchor_range and frames:
         frames.append(ramp_like(frames[0]))

@@ -1,9 +1,10 @@
 """Reading a data set directory written by `python -m tools.dataset build`.
 
-Layout: DIR/images/*.png (8-bit gray), DIR/masks/*.png (255 safe, 0 unsafe; `DEFAULT_UNSAFE` for
-unsafe by a hand-label file's default, written by `tools.dataset ortho --mark-default`) and DIR/index.csv or
-DIR/index.json with one row per sample naming its image, mask and split (train, test or
-representative). Pure numpy + OpenCV: no TensorFlow, so conversion checks run without it.
+Layout: DIR/images/*.png (8-bit gray, or RGB from `--colour` builds), DIR/masks/*.png (255 safe,
+0 unsafe; `DEFAULT_UNSAFE` for unsafe by a hand-label file's default, written by `tools.dataset
+ortho --mark-default`) and DIR/index.csv or DIR/index.json with one row per sample naming its
+image, mask and split (train, test or representative). Pure numpy + OpenCV: no TensorFlow, so
+conversion checks run without it.
 """
 
 from __future__ import annotations
@@ -99,6 +100,36 @@ def read_gray(path: Path) -> np.ndarray:
     if img is None:
         raise DatasetError(f"{path}: not a readable image")
     return img
+
+
+def read_image(path: Path, channels: int = 1) -> np.ndarray:
+    """An 8-bit image for a model with `channels` inputs: [H, W] gray (1) or [H, W, 3] RGB (3)."""
+    if channels == 1:
+        return read_gray(path)
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise DatasetError(f"{path}: not a readable image")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def image_channels(samples: list[Sample]) -> int:
+    """3 when the data sets' images are colour, 1 when gray (the first image of each data set
+    decides); DatasetError when the directories mix the two."""
+    seen: dict[Path, int] = {}
+    for s in samples:
+        root = s.image.parent.parent
+        if root not in seen:
+            img = cv2.imread(str(s.image), cv2.IMREAD_UNCHANGED)
+            if img is None:
+                raise DatasetError(f"{s.image}: not a readable image")
+            seen[root] = 3 if img.ndim == 3 and img.shape[2] >= 3 else 1
+    if len(set(seen.values())) > 1:
+        grey = ", ".join(str(r) for r, c in seen.items() if c == 1)
+        raise DatasetError(
+            f"data sets mix gray and colour images (gray: {grey}); "
+            "build them all with or all without --colour"
+        )
+    return next(iter(seen.values()), 1)
 
 
 def read_mask(path: Path) -> np.ndarray:

@@ -28,6 +28,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from tools.model import samples as ds
 from tools.model.build import spec_from_args
 from tools.model.meta import INPUT_OFFSET, INPUT_SCALE, command_line, tool_versions
@@ -76,8 +78,8 @@ def pixel_weights(tf: Any, mask: Any, default_weight: float) -> Any:
     return tf.where(by_default, tf.constant(default_weight, tf.float32), tf.constant(1.0, tf.float32))
 
 
-def _decode(tf: Any, path: Any) -> Any:
-    return tf.io.decode_png(tf.io.read_file(path), channels=1)
+def _decode(tf: Any, path: Any, channels: int = 1) -> Any:
+    return tf.io.decode_png(tf.io.read_file(path), channels=channels)
 
 
 def make_datasets(tf: Any, data: list[Path], cfg: TrainConfig, head: str) -> tuple[Any, Any, dict[str, Any]]:
@@ -90,9 +92,10 @@ def make_datasets(tf: Any, data: list[Path], cfg: TrainConfig, head: str) -> tup
     all_samples = ds.load_samples(data)
     train, test = ds.split(all_samples, "train"), ds.split(all_samples, "test")
     crop = cfg.crop
+    c = ds.image_channels(all_samples)  # gray 1 or RGB 3 (PNG decoding gives RGB order)
 
     def load(img_path: Any, mask_path: Any) -> tuple[Any, Any]:
-        return _decode(tf, img_path), _decode(tf, mask_path)
+        return _decode(tf, img_path, c), _decode(tf, mask_path)
 
     weighted = cfg.default_weight != 1.0
 
@@ -106,11 +109,11 @@ def make_datasets(tf: Any, data: list[Path], cfg: TrainConfig, head: str) -> tup
 
     def augment(img: Any, mask: Any) -> tuple[Any, Any]:
         both = tf.concat([img, mask], axis=-1)
-        both = tf.image.random_crop(both, [crop, crop, 2])
+        both = tf.image.random_crop(both, [crop, crop, c + 1])
         both = tf.image.random_flip_left_right(both)
         both = tf.image.random_flip_up_down(both)
         both = tf.image.rot90(both, k=tf.random.uniform([], 0, 4, dtype=tf.int32))
-        img, mask = both[..., :1], both[..., 1:]
+        img, mask = both[..., :c], both[..., c:]
         x, *rest = to_xy(img, mask)
         return (photometric(tf, x, cfg), *rest)
 
@@ -121,12 +124,12 @@ def make_datasets(tf: Any, data: list[Path], cfg: TrainConfig, head: str) -> tup
         h, w = tf.shape(both)[0], tf.shape(both)[1]
         n = tf.maximum(tf.minimum(h, w) // crop, 1)
         both = tf.image.resize_with_crop_or_pad(both, n * crop, n * crop)
-        both = tf.reshape(both, [n, crop, n, crop, 2])
-        both = tf.reshape(tf.transpose(both, [0, 2, 1, 3, 4]), [n * n, crop, crop, 2])
+        both = tf.reshape(both, [n, crop, n, crop, c + 1])
+        both = tf.reshape(tf.transpose(both, [0, 2, 1, 3, 4]), [n * n, crop, crop, c + 1])
         return tf.data.Dataset.from_tensor_slices(both)
 
     def split_xy(both: Any) -> tuple[Any, Any]:
-        return to_xy(both[..., :1], both[..., 1:])
+        return to_xy(both[..., :c], both[..., c:])
 
     def paths(chosen: list[ds.Sample]) -> Any:
         return tf.data.Dataset.from_tensor_slices(
@@ -148,8 +151,9 @@ def make_datasets(tf: Any, data: list[Path], cfg: TrainConfig, head: str) -> tup
     if cfg.test_images:
         test = ds.spread(test, cfg.test_images)
     test_ds = paths(test).map(load).flat_map(tiles).map(split_xy).batch(cfg.batch_size).cache().prefetch(2)
-    first = ds.read_gray(train[0].image)
+    first = ds.read_image(train[0].image, c)
     summary = {
+        "channels": c,
         "dirs": [str(d) for d in data],
         "counts_per_dir": {str(d): ds.summary(ds.load_samples(d)) for d in data},
         "counts": ds.summary(all_samples),
@@ -253,7 +257,8 @@ def train_run(
         train_spec = UNetSpec(**{**asdict(spec), "height": cfg.crop, "width": cfg.crop, "batch_size": None})
         model = build_unet(train_spec, seed=seed)
         if cfg.init_from:  # warm start: same architecture, weights of an earlier model
-            model.set_weights(keras.models.load_model(cfg.init_from, compile=False).get_weights())
+            source = keras.models.load_model(cfg.init_from, compile=False).get_weights()
+            model.set_weights(warm_weights(source, model.get_weights(), cfg.init_from))
             print(f"{run_dir.name}: initial weights from {cfg.init_from}", flush=True)
         loss = "categorical_crossentropy" if spec.head == "softmax" else "binary_crossentropy"
         metric = "categorical_accuracy" if spec.head == "softmax" else "binary_accuracy"
@@ -279,6 +284,25 @@ def train_run(
     return state
 
 
+def warm_weights(source: list[np.ndarray], target: list[np.ndarray], name: str = "") -> list[np.ndarray]:
+    """`source`'s weights for a network shaped as `target`: the same, except that a gray model's first
+    convolution kernel [kh, kw, 1, f] becomes an RGB one [kh, kw, 3, f] by the luma weights, so the
+    colour network starts as the gray one seeing the luma of its input."""
+    from tools.dataset.render import LUMA  # the weights the gray data sets were made with
+
+    if len(source) != len(target):
+        raise ValueError(f"--init-from {name}: {len(source)} weight arrays, this network has {len(target)}")
+    out = []
+    for i, (s, t) in enumerate(zip(source, target, strict=True)):
+        if s.shape == t.shape:
+            out.append(s)
+        elif s.ndim == 4 and s.shape[2] == 1 and t.shape == (*s.shape[:2], 3, s.shape[3]):
+            out.append(s * LUMA.reshape(1, 1, 3, 1).astype(s.dtype))
+        else:
+            raise ValueError(f"--init-from {name}: weight {i} is {s.shape}, this network's is {t.shape}")
+    return out
+
+
 def _named_accuracy(keras: Any, metric: str) -> Any:
     """The accuracy metric, named `accuracy` so logs read `accuracy`/`val_accuracy` for either head."""
     cls = (
@@ -290,7 +314,9 @@ def _named_accuracy(keras: Any, metric: str) -> Any:
 
 
 def train(spec: UNetSpec, cfg: TrainConfig, data: list[Path], out: Path, command: str) -> dict[str, Any]:
-    """All runs; the lowest-test-loss run's model becomes out/best.keras with out/best.train.json."""
+    """All runs; the lowest-test-loss run's model becomes out/best.keras with out/best.train.json.
+    The network takes as many input channels as the data sets' images have (gray 1, RGB 3)."""
+    spec = UNetSpec(**{**asdict(spec), "channels": ds.image_channels(ds.load_samples(data))})
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     results = []

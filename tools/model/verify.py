@@ -53,7 +53,7 @@ def emulator_vs_reference(model_path: Path, images: Sequence[np.ndarray]) -> Exa
 
 
 def frame_for(shape: tuple[int, ...], img: np.ndarray) -> np.ndarray:
-    """A uint8 [H, W] image shaped as the model's [1, H, W, 1] input."""
+    """A uint8 [H, W] (grey) or [H, W, 3] (RGB) image shaped as the model's [1, H, W, C] input."""
     return np.asarray(img, np.uint8).reshape(shape)
 
 
@@ -101,7 +101,7 @@ def agreement(
         for img, mask in zip(images, masks, strict=True):
             q = safe_map(ref.infer(frame_for(ref.input.shape, img)).probabilities, safe_index)
             x = img.astype(np.float32) * np.float32(input_scale) + np.float32(input_offset)
-            f = safe_map(float_predict(x[None, ..., None]), safe_index)
+            f = safe_map(float_predict((x[..., None] if x.ndim == 2 else x)[None]), safe_index)
             agree += int(np.count_nonzero(q == f))
             acc_q += int(np.count_nonzero(q == mask))
             acc_f += int(np.count_nonzero(f == mask))

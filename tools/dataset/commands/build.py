@@ -61,6 +61,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "camera's effects (exposure, vignetting, haze, cloud shadows, defocus/motion blur, noise, JPEG)",
     )
     p.add_argument(
+        "--colour",
+        action="store_true",
+        help="RGB images (random white balance and saturation, then the camera effects) for a colour "
+        "model; needs --camera-effects",
+    )
+    p.add_argument(
         "--glints",
         type=float,
         default=0.0,
@@ -104,6 +110,8 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError("--count must be at least 1")
     if not 0.0 <= args.glints <= 1.0:
         raise ValueError(f"--glints must be a share between 0 and 1, not {args.glints}")
+    if args.colour and not args.camera_effects:
+        raise ValueError("--colour needs --camera-effects (colour images get the real-camera effects)")
     cam = CameraOptions(
         width=args.width,
         height=args.height,
@@ -123,6 +131,7 @@ def main(args: argparse.Namespace) -> int:
         photometric=AugmentOptions(glint_prob=args.glints),
         camera_effects=args.camera_effects,
         min_hit_fraction=args.min_hit_fraction,
+        colour=args.colour,
     )
     bank = real_texture_bank(args.real_textures, args.texture_root, args.seed) if args.real_textures else None
     plan = scene_plan(args, args.count, args.images_per_scene)

@@ -36,6 +36,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="write 64 (still unsafe) instead of 0 where no polygon was drawn, so that `tools.model "
         "train --default-weight` can trust the label file's default less than the labeller's polygons",
     )
+    p.add_argument(
+        "--colour",
+        action="store_true",
+        help="RGB images (random white balance and saturation, then the camera effects) for a colour model",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -54,6 +59,7 @@ def main(args: argparse.Namespace) -> int:
         aim_words=args.aim_at,
         aim_words_share=args.aim_at_share,
         mark_default=args.mark_default,
+        colour=args.colour,
     )
     scenes = label_files(args, args.split)
     rows = build_ortho(args.out, scenes, opts, command_line())
