@@ -18,6 +18,9 @@ from payload.errors import ModelError
 log = logging.getLogger(__name__)
 
 
+CHANNELS = (1, 3)  # input channels a model may have: grey or RGB
+
+
 @dataclass(frozen=True)
 class ModelMetadata:
     """What the pipeline needs to know about a model beyond its tensors.
@@ -83,7 +86,7 @@ def load_metadata(model_path: str | Path) -> ModelMetadata:
         meta = ModelMetadata(**kwargs)
     except (TypeError, ValueError) as exc:
         raise ModelError(f"model metadata {path}: {exc}") from None
-    if meta.channels not in (1, 3):
+    if meta.channels not in CHANNELS:
         raise ModelError(
             f"model metadata {path}: channels {meta.channels!r} must be 1 (grey) or 3 (RGB); "
             "fix the JSON or re-export it with `python -m tools.model convert`"

@@ -31,7 +31,7 @@ import numpy as np
 
 from payload.errors import InputError, ModelError
 from payload.model.backend import TensorSpec
-from payload.model.metadata import ModelMetadata
+from payload.model.metadata import CHANNELS, ModelMetadata
 
 
 @dataclass(frozen=True)
@@ -99,9 +99,6 @@ def crop_geometry(src_w: int, src_h: int, model_w: int, model_h: int) -> CropGeo
     return CropGeometry(
         src_w, src_h, (src_w - crop_w) // 2, (src_h - crop_h) // 2, crop_w, crop_h, model_w, model_h, k
     )
-
-
-CHANNELS = (1, 3)  # grey or RGB: what a model's metadata `channels` may say
 
 
 def _check_frame(frame: np.ndarray) -> None:

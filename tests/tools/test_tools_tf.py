@@ -196,6 +196,19 @@ def test_colour_data_train_a_colour_model_from_gray_weights_and_convert_it(tmp_p
     assert meta.extra["checks"]["test_split"]["images"] == 2
 
 
+def test_init_from_a_model_of_another_architecture_is_one_line(tmp_path, capsys):
+    from tools.model import train
+
+    data = write_toy_dataset(tmp_path / "data", {"train": 2, "test": 1}, 32, seed=7)
+    other = tmp_path / "paper.keras"
+    build_unet(preset("paper", height=32, width=32, alpha=0.1, batch_size=None), seed=0).save(other)
+    args = _train_args(data, tmp_path / "out", epochs=1, extra=["--init-from", str(other)])
+    args.runs = 1
+    assert train.main(args) == 2
+    out = capsys.readouterr().out.strip().splitlines()
+    assert out[-1].startswith("train: error: --init-from") and "this network" in out[-1]
+
+
 def test_concat_range_equalization_is_float_exact_and_balances_ranges():
     import keras
 

@@ -34,7 +34,7 @@ def split_accuracy(
     hits = total = safe_hit = safe_all = unsafe_hit = unsafe_all = 0
     for s in samples:
         img, truth = ds.read_image(s.image, meta.channels), ds.read_mask(s.mask) > 0.5
-        out = runner.infer(img if img.ndim == 3 else img[:, :, None]).probabilities
+        out = runner.infer(img.reshape(*img.shape[:2], -1)).probabilities
         pred = (out[..., safe_i] >= ts) & (out[..., danger_i] < td)
         hits += int((pred == truth).sum())
         total += truth.size

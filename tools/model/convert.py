@@ -118,7 +118,7 @@ def convert(
         probe = np.stack(
             [im.astype(np.float32) * np.float32(scale) + np.float32(offset) for im in rep_images[:8]]
         )
-        factors = equalize_concat_ranges(model, probe if probe.ndim == 4 else probe[..., None])
+        factors = equalize_concat_ranges(model, probe.reshape(*probe.shape[:3], -1))
     calibration = f"{len(rep)} images of split '{rep_split}' of {_names(data_dir)} plus a 0..255 ramp"
     if calibration_quantile is not None and len(rep_images) > 1:
         from tools.model.quantize import activation_maxima, trimmed_selection

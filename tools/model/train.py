@@ -82,7 +82,9 @@ def _decode(tf: Any, path: Any, channels: int = 1) -> Any:
     return tf.io.decode_png(tf.io.read_file(path), channels=channels)
 
 
-def make_datasets(tf: Any, data: list[Path], cfg: TrainConfig, head: str) -> tuple[Any, Any, dict[str, Any]]:
+def make_datasets(
+    tf: Any, data: list[Path], cfg: TrainConfig, head: str, channels: int = 1
+) -> tuple[Any, Any, dict[str, Any]]:
     """(train, test) tf.data pipelines and a data summary.
 
     Train: cached decoded images -> shuffle -> random crop (image and mask together) -> flips and
@@ -92,7 +94,7 @@ def make_datasets(tf: Any, data: list[Path], cfg: TrainConfig, head: str) -> tup
     all_samples = ds.load_samples(data)
     train, test = ds.split(all_samples, "train"), ds.split(all_samples, "test")
     crop = cfg.crop
-    c = ds.image_channels(all_samples)  # gray 1 or RGB 3 (PNG decoding gives RGB order)
+    c = channels  # gray 1 or RGB 3 (`ds.image_channels`; PNG decoding gives RGB order)
 
     def load(img_path: Any, mask_path: Any) -> tuple[Any, Any]:
         return _decode(tf, img_path, c), _decode(tf, mask_path)
@@ -248,7 +250,9 @@ def train_run(
     if state["wait"] >= cfg.patience or state["epoch"] >= cfg.epochs:  # finished under this config
         return state
     keras.utils.set_random_seed(seed)
-    train_ds, test_ds, _ = make_datasets(tf, data, TrainConfig(**{**asdict(cfg), "seed": seed}), spec.head)
+    train_ds, test_ds, _ = make_datasets(
+        tf, data, TrainConfig(**{**asdict(cfg), "seed": seed}), spec.head, spec.channels
+    )
     last = run_dir / "last.keras"
     if last.is_file() and state["epoch"] > 0:
         model = keras.models.load_model(last)
@@ -284,6 +288,10 @@ def train_run(
     return state
 
 
+class WarmStartError(ValueError):
+    """`--init-from` names a model whose weights do not fit this network."""
+
+
 def warm_weights(source: list[np.ndarray], target: list[np.ndarray], name: str = "") -> list[np.ndarray]:
     """`source`'s weights for a network shaped as `target`: the same, except that a gray model's first
     convolution kernel [kh, kw, 1, f] becomes an RGB one [kh, kw, 3, f] by the luma weights, so the
@@ -291,7 +299,9 @@ def warm_weights(source: list[np.ndarray], target: list[np.ndarray], name: str =
     from tools.dataset.render import LUMA  # the weights the gray data sets were made with
 
     if len(source) != len(target):
-        raise ValueError(f"--init-from {name}: {len(source)} weight arrays, this network has {len(target)}")
+        raise WarmStartError(
+            f"--init-from {name}: {len(source)} weight arrays, this network has {len(target)}"
+        )
     out = []
     for i, (s, t) in enumerate(zip(source, target, strict=True)):
         if s.shape == t.shape:
@@ -299,7 +309,7 @@ def warm_weights(source: list[np.ndarray], target: list[np.ndarray], name: str =
         elif s.ndim == 4 and s.shape[2] == 1 and t.shape == (*s.shape[:2], 3, s.shape[3]):
             out.append(s * LUMA.reshape(1, 1, 3, 1).astype(s.dtype))
         else:
-            raise ValueError(f"--init-from {name}: weight {i} is {s.shape}, this network's is {t.shape}")
+            raise WarmStartError(f"--init-from {name}: weight {i} is {s.shape}, this network's is {t.shape}")
     return out
 
 
@@ -336,7 +346,7 @@ def train(spec: UNetSpec, cfg: TrainConfig, data: list[Path], out: Path, command
         shutil.copyfile(run_dir / "curves.png", out / "curves.png")
     import tensorflow as tf
 
-    *_, data_summary = make_datasets(tf, data, cfg, spec.head)
+    *_, data_summary = make_datasets(tf, data, cfg, spec.head, spec.channels)
     logs = best.get("best_logs", {})
     record = {
         "architecture": asdict(spec),
@@ -457,7 +467,7 @@ def main(args: argparse.Namespace) -> int:
     )
     try:
         record = train(spec, cfg, args.data, args.out, command_line("python -m tools.model train", args.argv))
-    except ds.DatasetError as exc:
+    except (ds.DatasetError, WarmStartError) as exc:
         print(f"train: error: {exc}")
         return 2
     m = record["metrics"]

@@ -101,7 +101,7 @@ def agreement(
         for img, mask in zip(images, masks, strict=True):
             q = safe_map(ref.infer(frame_for(ref.input.shape, img)).probabilities, safe_index)
             x = img.astype(np.float32) * np.float32(input_scale) + np.float32(input_offset)
-            f = safe_map(float_predict((x[..., None] if x.ndim == 2 else x)[None]), safe_index)
+            f = safe_map(float_predict(x.reshape(1, *x.shape[:2], -1)), safe_index)
             agree += int(np.count_nonzero(q == f))
             acc_q += int(np.count_nonzero(q == mask))
             acc_f += int(np.count_nonzero(f == mask))
