@@ -49,6 +49,7 @@ class PerceptionConfig:
     hysteresis_px: float = 16.0  # keep the previous landing pixel unless a better one is this much better
     ample_clearance_px: float = 128.0  # clearance that is enough: the nearest pixel with it wins (0: off)
     ample_clearance_m: float = 3.0  # > 0: the same in metres, used whenever the height is known
+    hold_target_s: float = 2.0  # keep a sent target's ground point while ample, this long (0: off)
 
 
 @dataclass
@@ -280,7 +281,7 @@ def validate_perception(p: PerceptionConfig) -> None:
         raise ConfigError(f"config key perception.e2_history: {p.e2_history} must be >= 1 (0: model default)")
     if p.square <= 0:
         raise ConfigError(f"config key perception.square: {p.square} must be > 0")
-    for name in ("ample_clearance_px", "ample_clearance_m"):
+    for name in ("ample_clearance_px", "ample_clearance_m", "hold_target_s"):
         v = getattr(p, name)
         if not v >= 0:  # also NaN
             raise ConfigError(f"config key perception.{name}: {v} must be >= 0 (0: off)")

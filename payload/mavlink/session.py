@@ -132,8 +132,6 @@ class MavlinkSession:
     def _request_intervals(self, why: str) -> None:
         log.info("mavlink: requesting telemetry rates (%s)", why)
         ids = list(mm.TELEMETRY_MESSAGES)
-        if self.cfg.px4_mode == "local_ned":
-            ids.append(mm.LOCAL_POSITION_NED_ID)
         self._interval_acks.clear()
         self._interval_due = dict.fromkeys(ids, INTERVAL_TRIES)
         self._interval_next = 0.0

@@ -12,7 +12,10 @@ down; the image centre when not given) among those with at least that much: any 
 good as any other, and the nearest one moves the vehicle least, so the vehicle settles over it
 (choosing the most open spot of every new view instead keeps a moving vehicle chasing a spot that
 moves with the view). Two levels, so that it does settle: the reference pixel itself is kept when it
-has the ample clearance (the vehicle is there), and otherwise the target is the nearest pixel with
+has the ample clearance (the vehicle is there); then a `held` pixel, when given, while it has
+`HOLD_SHARE` of the ample clearance and the minimum (the ground point chosen before, seen in this view:
+the service holds a target on the ground it picked instead of re-choosing it whenever a new view of a
+moving camera trims its room a little); otherwise the target is the nearest pixel with
 `AMPLE_MARGIN` times as much (a point on the edge of the ample ground would drop out of it with the
 next view's small changes, and the vehicle would creep after it); only when none has that much, the
 nearest with the ample clearance. The ample clearance is capped at `AMPLE_VIEW_SHARE` of half the
@@ -39,6 +42,7 @@ AMPLE_CANDIDATES = 32  # nearest-to-centre candidates checked exactly before fal
 CHAMFER_FLOOR = 0.98
 AMPLE_MARGIN = 1.25  # a target to move to has this times the ample clearance (see the module doc)
 AMPLE_VIEW_SHARE = 0.75  # the ample clearance is at most this share of the view's half short side
+HOLD_SHARE = 0.5  # a held target is kept while it has this share of the ample clearance (and the minimum)
 
 
 @dataclass(frozen=True)
@@ -107,6 +111,7 @@ def choose_landing_pixel(
     hysteresis: float = 0.0,
     ample: float = 0.0,
     reference: tuple[float, float] | None = None,
+    held: tuple[float, float] | None = None,
 ) -> LandingChoice | None:
     """The landing pixel of a boolean safe mask (see module doc), or None. Lengths in mask pixels."""
     if not safe.any():
@@ -116,15 +121,13 @@ def choose_landing_pixel(
     h, w = safe.shape
     if ample > 0:
         ample = min(ample, AMPLE_VIEW_SHARE * min(h, w) / 2.0)  # what the view can hold
-        choice = _nearest_ample(safe, dist, max(ample, min_clearance), reference)
+        choice = _nearest_ample(safe, dist, max(ample, min_clearance), reference, held, min_clearance)
         if choice is not None:
             return choice
     if previous is not None:
-        px, py = round(previous[0]), round(previous[1])
-        if 0 <= px < w and 0 <= py < h and safe[py, px]:
-            c = exact_clearance(safe, px, py, float(dist[py, px]))
-            if c >= min_clearance and c >= best - hysteresis:
-                return LandingChoice(px, py, c)
+        kept = _exact_at(safe, dist, previous)
+        if kept is not None and kept.clearance >= min_clearance and kept.clearance >= best - hysteresis:
+            return kept
     ys, xs = np.nonzero(dist >= best - TIE_PX)
     order = np.argsort((xs - (w - 1) / 2.0) ** 2 + (ys - (h - 1) / 2.0) ** 2, kind="stable")
     for i in order[:8]:  # the chamfer estimate can be off by a little: verify the top few exactly
@@ -136,22 +139,38 @@ def choose_landing_pixel(
 
 
 def _nearest_ample(
-    safe: np.ndarray, dist: np.ndarray, ample: float, reference: tuple[float, float] | None
+    safe: np.ndarray,
+    dist: np.ndarray,
+    ample: float,
+    reference: tuple[float, float] | None,
+    held: tuple[float, float] | None = None,
+    min_clearance: float = 0.0,
 ) -> LandingChoice | None:
     """The reference pixel (default: the centre) when its exact clearance is >= `ample`, else the
-    nearest pixel with `AMPLE_MARGIN` * `ample`, else the nearest with `ample`; None when none has it."""
+    `held` pixel when it has `HOLD_SHARE` of that (and the minimum), else the nearest pixel with
+    `AMPLE_MARGIN` * `ample`, else the nearest with `ample`; None when none has it."""
     h, w = safe.shape
     rx, ry = reference if reference is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
-    x, y = round(rx), round(ry)
-    if 0 <= x < w and 0 <= y < h and safe[y, x]:
-        c = exact_clearance(safe, x, y, float(dist[y, x]))
-        if c >= ample:
-            return LandingChoice(x, y, c)
+    for pixel, need in (((rx, ry), ample), (held, max(min_clearance, HOLD_SHARE * ample))):
+        kept = _exact_at(safe, dist, pixel) if pixel is not None else None
+        if kept is not None and kept.clearance >= need:
+            return kept
     for need in (ample * AMPLE_MARGIN, ample):
         choice = _nearest_with(safe, dist, need, rx, ry)
         if choice is not None:
             return choice
     return None
+
+
+def _exact_at(safe: np.ndarray, dist: np.ndarray, pixel: tuple[float, float]) -> LandingChoice | None:
+    """`pixel` (rounded) with its exact clearance when it lies in the mask and is safe, else None."""
+    h, w = safe.shape
+    if not all(math.isfinite(c) for c in pixel):
+        return None
+    x, y = round(pixel[0]), round(pixel[1])
+    if not (0 <= x < w and 0 <= y < h and safe[y, x]):
+        return None
+    return LandingChoice(x, y, exact_clearance(safe, x, y, float(dist[y, x])))
 
 
 def _nearest_with(

@@ -248,12 +248,16 @@ class Perception:
         *,
         ample_clearance_px: float | None = None,
         reference_px: tuple[float, float] | None = None,
+        held_px: tuple[float, float] | None = None,
         preprocess_ms: float | None = None,
         frame: np.ndarray | None = None,
     ) -> FrameDecision:
         """Everything after inference for one frame (see the module doc). Advances the temporal state.
 
-        Pass the source `frame` itself: without it the gate can only check the frame's size."""
+        Pass the source `frame` itself: without it the gate can only check the frame's size.
+        `held_px`: where the ground point chosen before lies in this frame (the service projects it
+        with the vehicle's pose); it is kept while it has the ample clearance, and it replaces the
+        previous frame's pixel, which a moving camera no longer sees at the same place."""
         timings: dict[str, float] = {
             "preprocess": self.last_preprocess_ms if preprocess_ms is None else preprocess_ms
         }
@@ -276,22 +280,17 @@ class Perception:
         t3 = time.perf_counter()
         timings["verdict"] = (t3 - t2) * 1e3
         min_src = self.cfg.min_clearance_px if min_clearance_px is None else float(min_clearance_px)
-        previous = None
-        if self._previous is not None:
-            px, py = geo.to_model(*self._previous)
-            previous = (float(px), float(py))
+        held = _to_model(geo, held_px)
+        previous = held if held is not None else _to_model(geo, self._previous)
         ample_src = self.cfg.ample_clearance_px if ample_clearance_px is None else float(ample_clearance_px)
-        reference = None
-        if reference_px is not None and all(np.isfinite(reference_px)):
-            rx, ry = geo.to_model(*reference_px)
-            reference = (float(rx), float(ry))
         choice = landing.choose_landing_pixel(
             ~unsafe,
             max(min_src, 0.0) * to_mask,
             previous,
             self.cfg.hysteresis_px * to_mask,
             max(ample_src, 0.0) * to_mask,
-            reference,
+            _to_model(geo, reference_px),
+            held,
         )
         landing_px = clearance = None
         if choice is not None:
@@ -322,3 +321,11 @@ class Perception:
         )
         self._index += 1
         return decision
+
+
+def _to_model(geo: preprocess.CropGeometry, px: tuple[float, float] | None) -> tuple[float, float] | None:
+    """A source pixel in mask coordinates, or None (none given, or not finite)."""
+    if px is None or not all(np.isfinite(px)):
+        return None
+    x, y = geo.to_model(*px)
+    return (float(x), float(y))

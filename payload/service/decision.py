@@ -3,6 +3,11 @@
 Uncertain means no target: a frame the frame gate rejected, no landing pixel, an E2 window not yet
 full, a clearance in metres with no height, or anything `targeting.solve_target` refuses. Each
 change of reason is logged once and announced (STATUSTEXT) through the announcer.
+
+A sent target is held on the ground (`perception.hold_target_s`): its ground point (local NED, from
+the pose and height at the exposure) is projected into the next frames, and the landing choice keeps
+it while it keeps half the ample clearance there, instead of re-choosing a site against every new
+view of a moving camera. Without a local position or a height nothing is held.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from payload.config import Config
 from payload.mavlink import messages as mm
 from payload.mavlink.announce import Announcer
 from payload.mavlink.telemetry import Telemetry
+from payload.service import targeting
 from payload.service.targeting import Target, intrinsics_for, nadir_pixel, solve_target
 
 log = logging.getLogger("payload.service")
@@ -42,6 +48,8 @@ class DecisionPolicy:
         self.square_safe: bool | None = None  # the last frame's verdict on the central square
         self.gate_reason = ""  # why the frame gate rejected the last frame ("" when it passed)
         self._intrinsics: dict[tuple[int, int], Any] = {}
+        self._held: tuple[float, float, float] | None = None  # the last sent target's ground point, NED
+        self._held_ns = 0  # capture time of its frame
 
     def intrinsics_for(self, shape: tuple[int, ...]) -> Any:
         """Intrinsics for a source frame shape (config values scaled to the frames received; cached)."""
@@ -70,6 +78,7 @@ class DecisionPolicy:
             min_clear,
             ample_clearance_px=ample,
             reference_px=nadir_pixel(intr, self.cfg.camera, self.telemetry, frame.t_ns, self.cfg.limits),
+            held_px=self._held_pixel(intr, frame.t_ns),
             frame=frame.image,
         )
         self.square_safe = bool(decision.square_safe)
@@ -99,9 +108,27 @@ class DecisionPolicy:
         if target is None:
             self._no_target(reason, decision.landing_px is None and not decision.gate_reason)
             return None
+        self._hold(decision.landing_px, intr, frame.t_ns, height)
         self.no_target_reason = ""
         self.announcer.update("site", "ok", mm.SEVERITY["info"], "landing site found")
         return Outgoing(frame.index, frame.t_ns, target)
+
+    def _held_pixel(self, intr: Any, t_ns: int) -> tuple[float, float] | None:
+        """Where the held ground point lies in the frame captured at `t_ns` (None: none held, too old,
+        or the pose then is unknown)."""
+        max_age_ns = self.cfg.perception.hold_target_s * 1e9
+        if self._held is None or not 0 <= t_ns - self._held_ns <= max_age_ns:
+            return None
+        pose = targeting.camera_pose(self.cfg.camera, self.telemetry, t_ns, self.cfg.limits)
+        return targeting.pixel_of_ground_point(self._held, intr, pose) if pose is not None else None
+
+    def _hold(self, pixel: tuple[float, float], intr: Any, t_ns: int, height: float | None) -> None:
+        """Remember the ground point of the pixel just sent (nothing when it cannot be placed)."""
+        if self.cfg.perception.hold_target_s <= 0:
+            return
+        pose = targeting.camera_pose(self.cfg.camera, self.telemetry, t_ns, self.cfg.limits)
+        self._held = targeting.ground_point(pixel, intr, pose, height) if pose is not None else None
+        self._held_ns = t_ns
 
     def _announce_gate(self, reason: str) -> None:
         """STATUSTEXT once per change of the gate's state (nothing at start while frames pass)."""

@@ -143,6 +143,63 @@ def nadir_pixel(
     return (float(u), float(v)) if np.isfinite(u) and np.isfinite(v) else None
 
 
+@dataclass(frozen=True)
+class CameraPose:
+    """Where the camera was at an exposure: mount FRD -> local NED, and the vehicle's local position."""
+
+    r_nm: np.ndarray
+    position: tuple[float, float, float]
+
+
+def camera_pose(
+    cam: CameraConfig, telemetry: Telemetry, capture_ns: int, limits: LimitsConfig | None = None
+) -> CameraPose | None:
+    """The camera's pose at the exposure: the vehicle's attitude and local position then and, for a
+    camera on a gimbal that reports, the gimbal's pose then. None when any of them is unknown."""
+    lim = limits if limits is not None else LimitsConfig()
+    att = telemetry.attitude_at(capture_ns, ATTITUDE_MATCH_NS)
+    pos = telemetry.position_at(capture_ns, ATTITUDE_MATCH_NS)
+    if att is None or pos is None:
+        return None
+    gim = telemetry.gimbal_at(capture_ns, int(lim.gimbal_match_ms * 1e6)) if cam.use_gimbal_attitude else None
+    if gim is not None:
+        yaw_rel = gim.yaw - att.yaw if gim.yaw_earth else gim.yaw
+        r_bm = g.body_from_mount_gimbal(gim.roll, gim.pitch, yaw_rel, att.roll, att.pitch, att.yaw)
+    elif cam.use_gimbal_attitude and (telemetry.gimbal is not None or telemetry.gimbal_seen):
+        return None  # a gimbal that has reported is not where the fixed mount says
+    else:
+        mount = np.radians([cam.mount_roll_deg, cam.mount_pitch_deg, cam.mount_yaw_deg])
+        r_bm = g.body_from_mount_fixed(*mount)
+    return CameraPose(g.rotation_rpy(att.roll, att.pitch, att.yaw) @ r_bm, (pos.north, pos.east, pos.down))
+
+
+def ground_point(
+    pixel: tuple[float, float], intr: g.Intrinsics, pose: CameraPose, height_m: float | None
+) -> tuple[float, float, float] | None:
+    """The local-NED point that `pixel` saw on flat ground `height_m` below the camera; None without
+    a height or for a ray that does not reach the ground."""
+    if height_m is None or not height_m > 0:
+        return None
+    r_n = pose.r_nm @ g.mount_ray_for_pixel(intr, *pixel)
+    if not (np.all(np.isfinite(r_n)) and r_n[2] > 1e-6):
+        return None
+    s = height_m / float(r_n[2])
+    n, e, d = pose.position
+    return (n + s * float(r_n[0]), e + s * float(r_n[1]), d + height_m)
+
+
+def pixel_of_ground_point(
+    point: tuple[float, float, float], intr: g.Intrinsics, pose: CameraPose
+) -> tuple[float, float] | None:
+    """Where a local-NED point appears in a frame taken from `pose` (it may lie outside the frame);
+    None when it is behind the camera."""
+    r_m = pose.r_nm.T @ np.subtract(point, pose.position)
+    if not g.mount_to_optical(r_m)[2] > 1e-6:
+        return None
+    u, v = g.pixel_for_mount_ray(intr, r_m)
+    return (float(u), float(v)) if np.isfinite(u) and np.isfinite(v) else None
+
+
 def _angle_deg(a: np.ndarray | tuple[float, ...], b: np.ndarray | tuple[float, ...]) -> float:
     """Angle between two directions in degrees (180 for a zero or non-finite vector)."""
     a, b = np.asarray(a, float), np.asarray(b, float)

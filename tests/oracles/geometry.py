@@ -75,3 +75,8 @@ def gimbal_quaternion_wxyz(roll: float, pitch: float, yaw: float) -> tuple[float
     """GIMBAL_DEVICE_ATTITUDE_STATUS.q (w, x, y, z) of a gimbal attitude."""
     x, y, z, w = attitude(roll, pitch, yaw).as_quat()
     return float(w), float(x), float(y), float(z)
+
+
+def mount_pixel(r_m: np.ndarray, fx: float, fy: float, cx: float, cy: float) -> tuple[float, float]:
+    """Inverse of `mount_ray`: the pixel a mount-frame direction (boresight > 0) projects to."""
+    return cx + fx * r_m[1] / r_m[0], cy + fy * r_m[2] / r_m[0]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import example, given, settings
@@ -12,6 +14,7 @@ from payload.perception.landing import (
     AMPLE_MARGIN,
     AMPLE_VIEW_SHARE,
     CHAMFER_FLOOR,
+    HOLD_SHARE,
     choose_landing_pixel,
     clearance_map,
     clearance_px_from_metres,
@@ -437,3 +440,81 @@ def test_ample_choice_is_nearest_the_reference_pixel_where_the_vehicle_is():
     assert (c.x, c.y) == (30, 8) and c.clearance >= 6.0
     c = choose_landing_pixel(big, 2.0, ample=6.0, reference=(60.0, -20.0))  # outside: the nearest corner
     assert (c.x, c.y) == (33, 7)  # clearance 8 >= 7.5 (AMPLE_MARGIN * 6): distance to the outside
+
+
+# --- a held target: the ground point chosen before, seen in the new view --------------------------
+
+
+def test_a_held_pixel_with_room_is_kept_over_the_nearest_new_site():
+    """The vehicle is not over ample ground (reference at x 33, room 4 < 6); the target it was given
+    (x 60, room 21) still has room: it stays the target instead of the nearest new site (x 37)."""
+    safe = np.ones((41, 81), bool)
+    safe[:, :30] = False
+    c = choose_landing_pixel(safe, 2.0, ample=6.0, reference=(33.0, 20.0), held=(60.0, 20.0))
+    assert (c.x, c.y, c.clearance) == (60, 20, 21.0)
+    assert choose_landing_pixel(safe, 2.0, ample=6.0, reference=(33.0, 20.0)).x == 37  # without it
+
+
+def test_a_held_pixel_is_kept_with_half_the_ample_room_but_never_under_the_minimum():
+    safe = np.ones((41, 81), bool)
+    safe[:, :30] = False  # a pixel at x has room x - 29
+    kept = choose_landing_pixel(safe, 2.0, ample=6.0, reference=(33.0, 20.0), held=(32.0, 20.0))
+    assert (kept.x, kept.clearance) == (32, HOLD_SHARE * 6.0)  # room 3 = HOLD_SHARE * 6: still held
+    usual = choose_landing_pixel(safe, 2.0, ample=6.0, reference=(33.0, 20.0))
+    assert choose_landing_pixel(safe, 2.0, ample=6.0, reference=(33.0, 20.0), held=(31.0, 20.0)) == usual
+    strict = choose_landing_pixel(safe, 4.0, ample=6.0, reference=(33.0, 20.0), held=(32.0, 20.0))
+    assert strict.clearance >= 6.0  # minimum 4 > room 3: not held
+
+
+def test_the_vehicle_over_ample_ground_stays_there_rather_than_fly_on_to_a_held_target():
+    safe = np.ones((41, 81), bool)
+    safe[:, :30] = False
+    c = choose_landing_pixel(safe, 2.0, ample=6.0, reference=(40.0, 20.0), held=(60.0, 20.0))
+    assert (c.x, c.y) == (40, 20)
+
+
+def test_a_held_pixel_that_lost_its_room_or_left_the_view_gives_way_to_the_usual_rule():
+    safe = np.ones((41, 81), bool)
+    safe[:, :30] = False
+    usual = choose_landing_pixel(safe, 2.0, ample=6.0, reference=(33.0, 20.0))
+    for held in ((31.0, 20.0), (10.0, 20.0), (200.0, 20.0), (60.0, -5.0), (math.nan, 20.0)):
+        assert choose_landing_pixel(safe, 2.0, ample=6.0, reference=(33.0, 20.0), held=held) == usual
+
+
+def _noisy_walk(ground: np.ndarray, view: int, steps: int, hold: bool, seed: int) -> int:
+    """A camera over a ground map, seen by a model that errs (each view also calls a few random
+    blobs unsafe), moving half-way to its target each frame; with `hold`, the target's ground point
+    goes back in as the next view's `held` pixel. Returns how often the target moved on the ground
+    (by more than 2 px)."""
+    rng = np.random.default_rng(seed)
+    half = view // 2
+    y = x = ground.shape[0] // 2
+    target, changes = None, 0
+    for _ in range(steps):
+        window = ground[y - half : y + half + 1, x - half : x + half + 1].copy()
+        for by, bx in rng.integers(0, view - 8, (6, 2)):
+            window[by : by + 8, bx : bx + 8] = False  # this view's false hazards
+        held = (float(target[1] - x + half), float(target[0] - y + half)) if hold and target else None
+        c = choose_landing_pixel(window, 3.0, ample=12.0, held=held)
+        if c is None:
+            break
+        new = (y + c.y - half, x + c.x - half)
+        changes += target is not None and abs(new[0] - target[0]) + abs(new[1] - target[1]) > 2
+        target = new
+        y, x = y + round((c.y - half) / 2), x + round((c.x - half) / 2)
+    return changes
+
+
+def test_holding_the_target_on_the_ground_keeps_it_through_each_views_small_errors():
+    """Open ground with a few real hazards, seen by a model that adds false ones in each view: the
+    nearest-ample rule alone re-picks a site whenever a false hazard trims the target's room;
+    holding its ground point while it keeps half the ample room moves it less than half as often
+    (measured: 330 moves in 10 runs of 60 frames without, 162 with)."""
+    rng = np.random.default_rng(7)
+    ground = np.ones((1200, 1200), bool)
+    for yy, xx in rng.integers(0, 1200, (200, 2)):
+        ground[yy : yy + 6, xx : xx + 6] = False
+    ground[585:616, 585:616] = False  # a bush under the start: the vehicle must move off it
+    free = sum(_noisy_walk(ground, 121, 60, False, s) for s in range(10))
+    held = sum(_noisy_walk(ground, 121, 60, True, s) for s in range(10))
+    assert 2 * held <= free

@@ -92,9 +92,9 @@ def test_bad_configured_e1_e2_is_a_config_error():
         Perception(META, PerceptionConfig(e2_history=-1), SPEC)
 
 
-@pytest.mark.parametrize("key", ["ample_clearance_px", "ample_clearance_m"])
+@pytest.mark.parametrize("key", ["ample_clearance_px", "ample_clearance_m", "hold_target_s"])
 @pytest.mark.parametrize("value", [-1.0, float("nan")])
-def test_a_negative_or_nan_ample_clearance_is_a_config_error(key, value):
+def test_a_negative_or_nan_ample_clearance_or_hold_time_is_a_config_error(key, value):
     with pytest.raises(ConfigError, match=rf"perception\.{key}: .* must be >= 0 \(0: off\)"):
         Perception(META, PerceptionConfig(**{key: value}), SPEC)
 
@@ -149,3 +149,19 @@ def test_thresholds_from_metadata_change_the_verdict():
     strict = Perception(dataclasses.replace(META, theta_safe=0.7, theta_danger=0.3), cfg, SPEC)
     assert lenient.decide(result(plane), 0.0, (SIZE, SIZE)).square_safe
     assert not strict.decide(result(plane), 0.0, (SIZE, SIZE)).square_safe
+
+
+def test_a_held_pixel_replaces_the_previous_frames_pixel_and_is_kept_while_it_has_room():
+    """The service passes where its last target now lies (`held_px`); the pipeline keeps it (with
+    half the ample room) over the pixel nearest the reference, and the frame's own previous pixel
+    (where the camera used to see the target) plays no part."""
+    p_safe = np.full((SIZE, SIZE), 0.9, np.float32)
+    p_safe[:, :8] = 0.1  # unsafe left band: a pixel at x has room x - 7 (the frame edge caps it)
+    cfg = PerceptionConfig(e1=False, e2=False, min_clearance_px=1.0, ample_clearance_px=6.0)
+    p = Perception(META, cfg, SPEC)
+    nearest = p.decide(result(p_safe), 0.0, (SIZE, SIZE), reference_px=(9.0, 16.0)).landing_px
+    assert nearest == (15.0, 16.0)  # the usual rule: nearest the reference with 1.25 x 6 of room
+    held = p.decide(result(p_safe), 0.1, (SIZE, SIZE), reference_px=(9.0, 16.0), held_px=(22.0, 16.0))
+    assert held.landing_px == (22.0, 16.0)
+    no_room = p.decide(result(p_safe), 0.2, (SIZE, SIZE), reference_px=(9.0, 16.0), held_px=(9.0, 3.0))
+    assert no_room.landing_px == nearest

@@ -50,6 +50,7 @@ class StandInPerception:
         *,
         ample_clearance_px=None,
         reference_px=None,
+        held_px=None,
         frame=None,
     ):
         self.calls.append(
@@ -60,6 +61,7 @@ class StandInPerception:
                 min_clear=min_clearance_px,
                 ample=ample_clearance_px,
                 reference=reference_px,
+                held=held_px,
                 frame=frame,
             )
         )
@@ -346,3 +348,66 @@ def test_the_configured_limits_bound_the_target():
     p = policy(cfg, tel)
     assert p.decide(frame(), None, StandInPerception(decision()), T) is None
     assert p.no_target_reason == "vehicle tilted beyond limits.max_tilt_deg"
+
+
+# --- a sent target is held on the ground ---------------------------------------------------------
+
+
+def moved(tel: Telemetry, north: float, east: float, rx: int) -> Telemetry:
+    """`tel` after the vehicle (level, heading north) moved to (north, east) at `rx`, still HEIGHT up."""
+    tel.update(mav.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), rx)
+    tel.update(mav.MAVLink_local_position_ned_message(0, north, east, -HEIGHT, 0.0, 0.0, 0.0), rx)
+    tel.update(mav.MAVLink_distance_sensor_message(0, 10, 4000, round(HEIGHT * 100), 0, 0, 25, 0), rx)
+    return tel
+
+
+def test_a_sent_target_is_held_where_it_lies_on_the_ground_as_the_vehicle_moves():
+    """A level nadir camera heading north: image up is north, right is east, fx px per metre at
+    fx metres. Sent at PIXEL from (0, 0); the vehicle then flies 2 m north and 1 m east: the same
+    ground point is 2 m less north and 1 m less east of it, i.e. fx * 2 / HEIGHT px lower and
+    fx * 1 / HEIGHT px further left in the new frame."""
+    tel = moved(Telemetry(), 0.0, 0.0, T)
+    p = policy(tel=tel)
+    perc = StandInPerception(decision())
+    assert p.decide(frame(t_ns=T), None, perc, T) is not None
+    assert perc.calls[0]["held"] is None  # nothing sent yet
+    t2 = T + 500_000_000
+    moved(tel, 2.0, 1.0, t2)
+    p.decide(frame(t_ns=t2), None, perc, t2)
+    want = (PIXEL[0] - FX * 1.0 / HEIGHT, PIXEL[1] + FX * 2.0 / HEIGHT)
+    assert perc.calls[1]["held"] == pytest.approx(want, abs=1e-6)
+
+
+def test_a_held_target_expires_after_hold_target_s_and_is_off_at_zero():
+    tel = moved(Telemetry(), 0.0, 0.0, T)
+    p = policy(tel=tel)
+    perc = StandInPerception(decision())
+    p.decide(frame(t_ns=T), None, perc, T)
+    late = T + int(PerceptionConfig().hold_target_s * 1e9) + 1
+    moved(tel, 0.0, 0.0, late)
+    p.decide(frame(t_ns=late), None, perc, late)
+    assert perc.calls[1]["held"] is None
+    cfg = config()
+    cfg.perception.hold_target_s = 0.0
+    tel = moved(Telemetry(), 0.0, 0.0, T)
+    p = policy(cfg, tel)
+    perc = StandInPerception(decision())
+    for t in (T, T + 100_000_000):
+        moved(tel, 0.0, 0.0, t)
+        p.decide(frame(t_ns=t), None, perc, t)
+    assert [c["held"] for c in perc.calls] == [None, None]
+
+
+def test_nothing_is_held_without_a_local_position_or_when_no_target_went_out():
+    p = policy()  # attitude and height only
+    perc = StandInPerception(decision())
+    p.decide(frame(), None, perc, T)
+    p.decide(frame(), None, perc, T)
+    assert perc.calls[1]["held"] is None
+    tel = moved(Telemetry(), 0.0, 0.0, T)
+    p = policy(tel=tel)
+    perc = StandInPerception(decision(landing_px=None))  # no safe pixel: nothing sent, nothing held
+    p.decide(frame(), None, perc, T)
+    perc.decision = decision()
+    p.decide(frame(), None, perc, T)
+    assert perc.calls[1]["held"] is None

@@ -20,8 +20,11 @@ from payload.mavlink.telemetry import Telemetry
 from payload.service.targeting import (
     ATTITUDE_MATCH_NS,
     TELEMETRY_MAX_AGE_NS,
+    camera_pose,
+    ground_point,
     intrinsics_for,
     nadir_pixel,
+    pixel_of_ground_point,
     solve_target,
 )
 from tests.oracles import geometry as oracle
@@ -483,3 +486,99 @@ def test_no_nadir_pixel_without_attitude_or_when_the_camera_faces_away_from_the_
         hfov_deg=HFOV, mount_pitch_deg=0.0, use_gimbal_attitude=False
     )  # looks at the horizon
     assert nadir_pixel(intr, ahead, telemetry(vehicle=(0.0, 0.0, 0.0)), CAPTURE) is None
+
+
+# --- a held target: ground point <-> pixel, for the landing choice -------------------------------
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    roll=st.floats(-20, 20), pitch=st.floats(-20, 20), yaw=st.floats(-180, 180),
+    u=st.floats(0, W), v=st.floats(0, H), n=st.floats(-50, 50), e=st.floats(-50, 50),
+    mount=st.sampled_from([(0.0, -90.0, 0.0), (10.0, -75.0, 0.0), (0.0, -80.0, 30.0)]),
+)  # fmt: skip
+def test_the_ground_point_of_a_pixel_is_where_its_ray_meets_flat_ground(roll, pitch, yaw, u, v, n, e, mount):
+    vehicle = tuple(math.radians(a) for a in (roll, pitch, yaw))
+    cam = CameraConfig(hfov_deg=HFOV, mount_roll_deg=mount[0], mount_pitch_deg=mount[1],
+                       mount_yaw_deg=mount[2], use_gimbal_attitude=False)  # fmt: skip
+    pos = (n, e, -HEIGHT - 3.0)  # the local frame's origin (home) need not be the ground below
+    tel = telemetry(vehicle=vehicle, position=pos)
+    got = ground_point((u, v), intrinsics_for(cam, W, H), camera_pose(cam, tel, CAPTURE, WIDE), HEIGHT)
+    mount_rad = tuple(math.radians(a) for a in mount)
+    r_b = oracle.body_from_fixed_mount(oracle.mount_ray(u, v, FX, FX, CX, CY), mount_rad)
+    r_n = oracle.attitude(*vehicle).apply(r_b)
+    assume(r_n[2] > 0.05)  # the ray reaches the ground within sight
+    assert got == pytest.approx(tuple(oracle.ground_point(pos, r_n, HEIGHT)), abs=1e-6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    roll=st.floats(-20, 20), pitch=st.floats(-20, 20), yaw=st.floats(-180, 180),
+    n=st.floats(-8, 8), e=st.floats(-8, 8), gn=st.floats(-6, 6), ge=st.floats(-6, 6),
+    gimbal=st.one_of(st.none(), st.tuples(st.floats(-10, 10), st.floats(-90, -60), st.floats(-30, 30))),
+    earth=st.booleans(),
+)  # fmt: skip
+def test_a_ground_point_appears_where_the_oracle_projects_it_from_the_current_pose(
+    roll, pitch, yaw, n, e, gn, ge, gimbal, earth
+):
+    """Seen again from another pose (the vehicle moved, tilted and turned; fixed mount or gimbal)."""
+    vehicle = tuple(math.radians(a) for a in (roll, pitch, yaw))
+    pos = (n, e, -HEIGHT)
+    point = (gn, ge, 0.0)
+    g_rad = tuple(math.radians(a) for a in gimbal) if gimbal else None
+    cam = CameraConfig(hfov_deg=HFOV, use_gimbal_attitude=gimbal is not None)
+    tel = telemetry(vehicle=vehicle, gimbal=g_rad, earth=earth, position=pos)
+    got = pixel_of_ground_point(point, intrinsics_for(cam, W, H), camera_pose(cam, tel, CAPTURE, WIDE))
+    r_n = np.subtract(point, pos)
+    if g_rad is None:
+        r_m = (
+            oracle.attitude(*(math.radians(a) for a in (0.0, -90.0, 0.0)))
+            .inv()
+            .apply(oracle.body_from_earth(r_n, vehicle))
+        )
+    else:
+        gim = oracle.attitude(*g_rad)
+        if not earth:
+            gim = oracle.Rotation.from_euler("Z", vehicle[2]) * gim
+        r_m = gim.inv().apply(r_n)
+    assume(r_m[0] > 0.05)
+    # 1e-5 px: the gimbal's quaternion -> Euler angles read back from the message lose a few digits
+    assert got == pytest.approx(oracle.mount_pixel(r_m, FX, FX, CX, CY), abs=1e-5)
+
+
+def test_a_ground_point_seen_again_from_the_same_pose_is_the_same_pixel():
+    cam = CameraConfig(hfov_deg=HFOV, use_gimbal_attitude=False)
+    intr = intrinsics_for(cam, W, H)
+    pose = camera_pose(
+        cam, telemetry(vehicle=(0.1, -0.05, 0.7), position=(3.0, -2.0, -HEIGHT)), CAPTURE, WIDE
+    )
+    point = ground_point((250.0, 40.0), intr, pose, HEIGHT)
+    assert pixel_of_ground_point(point, intr, pose) == pytest.approx((250.0, 40.0), abs=1e-9)
+
+
+def test_no_pose_without_attitude_and_position_at_the_exposure_nor_with_a_silent_gimbal():
+    cam = CameraConfig(hfov_deg=HFOV, use_gimbal_attitude=False)
+    level, pos = (0.0, 0.0, 0.0), (0.0, 0.0, -HEIGHT)
+    assert camera_pose(cam, telemetry(vehicle=level, position=pos), CAPTURE) is not None
+    assert camera_pose(cam, telemetry(vehicle=level), CAPTURE) is None  # no position
+    assert camera_pose(cam, telemetry(position=pos), CAPTURE) is None  # no attitude
+    late = telemetry(vehicle=level, position=pos, rx=CAPTURE - 2 * ATTITUDE_MATCH_NS)
+    assert camera_pose(cam, late, CAPTURE) is None  # not at the exposure
+    on_gimbal = CameraConfig(hfov_deg=HFOV, use_gimbal_attitude=True)
+    silent = telemetry(vehicle=level, gimbal=(0.0, -1.5, 0.0), position=pos, rx=CAPTURE - 2 * GIMBAL_MATCH_NS)
+    silent.update(attitude_msg(*level), CAPTURE)
+    silent.update(position_msg(*pos), CAPTURE)
+    assert camera_pose(on_gimbal, silent, CAPTURE) is None  # the gimbal reported, but not at the exposure
+
+
+def test_no_ground_point_without_a_height_or_above_the_horizon_and_no_pixel_behind_the_camera():
+    cam = CameraConfig(hfov_deg=HFOV, use_gimbal_attitude=False)
+    intr = intrinsics_for(cam, W, H)
+    tel = telemetry(vehicle=(0.0, 0.0, 0.0), position=(0.0, 0.0, -HEIGHT))
+    pose = camera_pose(cam, tel, CAPTURE)
+    assert ground_point((CX, CY), intr, pose, None) is None
+    assert ground_point((CX, CY), intr, pose, 0.0) is None
+    assert pixel_of_ground_point((0.0, 0.0, 0.0), intr, pose) == pytest.approx((CX, CY))
+    assert pixel_of_ground_point((0.0, 0.0, -2 * HEIGHT), intr, pose) is None  # above the camera
+    forward = CameraConfig(hfov_deg=HFOV, use_gimbal_attitude=False, mount_pitch_deg=0.0)
+    assert ground_point((CX, 10.0), intr, camera_pose(forward, tel, CAPTURE), HEIGHT) is None  # sky
