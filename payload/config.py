@@ -49,7 +49,7 @@ class PerceptionConfig:
     hysteresis_px: float = 16.0  # keep the previous landing pixel unless a better one is this much better
     ample_clearance_px: float = 128.0  # clearance that is enough: the nearest pixel with it wins (0: off)
     ample_clearance_m: float = 3.0  # > 0: the same in metres, used whenever the height is known
-    hold_target_s: float = 2.0  # keep a sent target's ground point while ample, this long (0: off)
+    hold_target_s: float = 2.0  # keep a sent target's ground point while roomy, this long (0: off)
 
 
 @dataclass

@@ -256,7 +256,7 @@ class Perception:
 
         Pass the source `frame` itself: without it the gate can only check the frame's size.
         `held_px`: where the ground point chosen before lies in this frame (the service projects it
-        with the vehicle's pose); it is kept while it has the ample clearance, and it replaces the
+        with the vehicle's pose); it is kept while it has half the ample clearance, and it replaces the
         previous frame's pixel, which a moving camera no longer sees at the same place."""
         timings: dict[str, float] = {
             "preprocess": self.last_preprocess_ms if preprocess_ms is None else preprocess_ms

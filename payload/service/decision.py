@@ -71,6 +71,9 @@ class DecisionPolicy:
         height = self.telemetry.height_m(now_ns, HEIGHT_MAX_AGE_NS)
         min_clear = clearance_px_at(m, height, intr.fx)
         ample = clearance_px_at(self.cfg.perception.ample_clearance_m, height, intr.fx)  # None: configured px
+        pose = None  # the camera's pose at the exposure, for the held target (looked up once)
+        if self.cfg.perception.hold_target_s > 0:
+            pose = targeting.camera_pose(self.cfg.camera, self.telemetry, frame.t_ns, self.cfg.limits)
         decision = perception.decide(
             result,
             frame.t_ns / 1e9,
@@ -78,7 +81,7 @@ class DecisionPolicy:
             min_clear,
             ample_clearance_px=ample,
             reference_px=nadir_pixel(intr, self.cfg.camera, self.telemetry, frame.t_ns, self.cfg.limits),
-            held_px=self._held_pixel(intr, frame.t_ns),
+            held_px=self._held_pixel(intr, frame.t_ns, pose),
             frame=frame.image,
         )
         self.square_safe = bool(decision.square_safe)
@@ -108,25 +111,23 @@ class DecisionPolicy:
         if target is None:
             self._no_target(reason, decision.landing_px is None and not decision.gate_reason)
             return None
-        self._hold(decision.landing_px, intr, frame.t_ns, height)
+        self._hold(decision.landing_px, intr, frame.t_ns, height, pose)
         self.no_target_reason = ""
         self.announcer.update("site", "ok", mm.SEVERITY["info"], "landing site found")
         return Outgoing(frame.index, frame.t_ns, target)
 
-    def _held_pixel(self, intr: Any, t_ns: int) -> tuple[float, float] | None:
-        """Where the held ground point lies in the frame captured at `t_ns` (None: none held, too old,
-        or the pose then is unknown)."""
+    def _held_pixel(self, intr: Any, t_ns: int, pose: Any) -> tuple[float, float] | None:
+        """Where the held ground point lies in the frame captured at `t_ns` from `pose` (None: none
+        held, too old, or the pose then is unknown)."""
         max_age_ns = self.cfg.perception.hold_target_s * 1e9
-        if self._held is None or not 0 <= t_ns - self._held_ns <= max_age_ns:
+        if self._held is None or pose is None or not 0 <= t_ns - self._held_ns <= max_age_ns:
             return None
-        pose = targeting.camera_pose(self.cfg.camera, self.telemetry, t_ns, self.cfg.limits)
-        return targeting.pixel_of_ground_point(self._held, intr, pose) if pose is not None else None
+        return targeting.pixel_of_ground_point(self._held, intr, pose)
 
-    def _hold(self, pixel: tuple[float, float], intr: Any, t_ns: int, height: float | None) -> None:
+    def _hold(
+        self, pixel: tuple[float, float], intr: Any, t_ns: int, height: float | None, pose: Any
+    ) -> None:
         """Remember the ground point of the pixel just sent (nothing when it cannot be placed)."""
-        if self.cfg.perception.hold_target_s <= 0:
-            return
-        pose = targeting.camera_pose(self.cfg.camera, self.telemetry, t_ns, self.cfg.limits)
         self._held = targeting.ground_point(pixel, intr, pose, height) if pose is not None else None
         self._held_ns = t_ns
 
