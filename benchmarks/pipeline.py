@@ -104,6 +104,38 @@ def stage_costs(
     return out
 
 
+def registered_e2_cost(probs: list[np.ndarray]) -> dict[str, float]:
+    """Median ms of E2 registered to the ground (the live service's) on a level nadir camera drifting
+    0.2 m a frame at 20 m, and of the view it needs (`targeting.ground_homography`)."""
+    import dataclasses
+
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from payload.mavlink.telemetry import Telemetry
+    from payload.perception.pipeline import Perception
+    from payload.service import targeting
+
+    spec = TensorSpec("image", (1, M, M, 1), np.dtype(np.uint8), 1 / 255, 0)
+    perception = Perception(
+        ModelMetadata(), PerceptionConfig(theta_safe=0.5), spec, FrameGateConfig(enabled=False)
+    )
+    cam = dataclasses.replace(Config().camera, use_gimbal_attitude=False)
+    intr = targeting.intrinsics_for(cam, W, H)
+    e2, view_ms = [], []
+    for i, p in enumerate(probs):
+        t_ns = (i + 1) * 100_000_000
+        tel = Telemetry()
+        tel.update(mav.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), t_ns)
+        tel.update(mav.MAVLink_local_position_ned_message(0, 0.2 * i, 0.0, -20.0, 0.0, 0.0, 0.0), t_ns)
+        pose = targeting.camera_pose(cam, tel, t_ns)
+        t0 = time.perf_counter()
+        view = targeting.ground_homography(intr, pose, 20.0)
+        view_ms.append((time.perf_counter() - t0) * 1e3)
+        d = perception.decide(InferenceResult({}, p, 0.0), t_ns / 1e9, (H, W, 3), ground_view=view)
+        e2.append(d.timings_ms["e2"])
+    return {"e2_registered": median_ms(e2[2:]), "ground_view": median_ms(view_ms[2:])}
+
+
 class SleepBackend(Backend):
     """A 512x512 'model' whose invoke sleeps (releasing the GIL like a real invoke, using no CPU)."""
 
@@ -198,6 +230,11 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"  preprocess..landing without the frame gate {core - costs['gate']:.3f} ms wall "
             "(the figure comparable with trees before the gate)"
+        )
+        reg = registered_e2_cost(probs)
+        print(
+            f"  live service only: E2 registered to the ground {reg['e2_registered']:.3f} ms (image E2 "
+            f"above {costs['e2']:.3f}), its view of the ground {reg['ground_view']:.3f} ms"
         )
         print(f"  load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (load inflates wall times)")
         if args.skip_throughput:

@@ -43,6 +43,7 @@ class PerceptionConfig:
     e1_threshold: float = 0.1  # E1 rejects a pixel when more than this fraction of its box is unsafe
     e2: bool = True  # temporal history of unsafe classifications
     e2_history: int = 0  # frames; 0: from model metadata (the paper's 5 when it has none)
+    e2_register: bool = False  # live: warp the E2 window onto the ground with the vehicle's pose
     square: float = 0.25  # central square side: fraction of the shorter side if <= 1, else pixels
     min_clearance_px: float = 8.0  # minimum distance of the landing pixel to any unsafe pixel
     min_clearance_m: float = 0.0  # > 0: derive the pixel clearance from altitude and intrinsics

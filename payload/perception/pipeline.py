@@ -20,7 +20,9 @@ advances once per call, so call it once per processed frame, in order.
 passes `landing.clearance_px_from_metres(cfg.min_clearance_m, range_m, fx)` when
 `cfg.min_clearance_m > 0`, and the same for `ample_clearance_px` (clearance that is enough: the
 pixel nearest `reference_px`, where the vehicle is, with it is chosen, see `landing`; the
-service passes the pixel that looks straight down, replay none: the image centre). All
+service passes the pixel that looks straight down, replay none: the image centre). The service also
+passes `held_px` (its last target's ground point seen in this frame) and `ground_view` (this
+frame's source pixel -> ground homography, which registers the E2 window; see `e2`). All
 user-facing lengths (square side when > 1, clearances, hysteresis) are in source pixels; they are
 converted to mask pixels conservatively (the larger of the two axis scales), and reported clearances
 back with the smaller one.
@@ -153,20 +155,23 @@ class SiteEvaluator:
         p_danger: np.ndarray,
         timings: dict[str, float] | None = None,
         all_unsafe: bool = False,
+        view: np.ndarray | None = None,
     ) -> np.ndarray:
         """This frame's unsafe mask after E1 and E2 (advances the E2 window); `all_unsafe`: a frame
-        that cannot be trusted (the model's output is ignored)."""
+        that cannot be trusted (the model's output is ignored; it stays in the window unregistered,
+        wholly unsafe); `view`: the mask -> ground homography that registers the E2 window."""
         s = self.settings
         t0 = time.perf_counter()
         mask = masks.unsafe_mask(p_safe, p_danger, s.theta_safe, s.theta_danger)
         if all_unsafe:
             mask = np.ones_like(mask)
+            view = None
         t1 = time.perf_counter()
         if s.e1:
             mask = box_blur_unsafe(mask, s.e1_kernel, s.e1_threshold)
         t2 = time.perf_counter()
         if s.e2:
-            mask = self.history.push(mask)
+            mask = self.history.push(mask, view)
         t3 = time.perf_counter()
         if timings is not None:
             timings["masks"] = (t1 - t0) * 1e3
@@ -249,6 +254,7 @@ class Perception:
         ample_clearance_px: float | None = None,
         reference_px: tuple[float, float] | None = None,
         held_px: tuple[float, float] | None = None,
+        ground_view: np.ndarray | None = None,
         preprocess_ms: float | None = None,
         frame: np.ndarray | None = None,
     ) -> FrameDecision:
@@ -257,7 +263,10 @@ class Perception:
         Pass the source `frame` itself: without it the gate can only check the frame's size.
         `held_px`: where the ground point chosen before lies in this frame (the service projects it
         with the vehicle's pose); it is kept while it has half the ample clearance, and it replaces the
-        previous frame's pixel, which a moving camera no longer sees at the same place."""
+        previous frame's pixel, which a moving camera no longer sees at the same place.
+        `ground_view`: the homography from this frame's source pixels to the ground plane (the
+        service's, from the pose and height at the exposure); with it the E2 window is registered to
+        the ground (see `e2`)."""
         timings: dict[str, float] = {
             "preprocess": self.last_preprocess_ms if preprocess_ms is None else preprocess_ms
         }
@@ -266,13 +275,14 @@ class Perception:
         t0 = time.perf_counter()
         timings["gate"] = (t0 - tg) * 1e3
         p_safe, p_danger = probabilities.safe_danger(result.probabilities, self.meta)
-        t1 = time.perf_counter()
-        unsafe = self.evaluator.unsafe(p_safe, p_danger, timings, all_unsafe=not gate.ok)
-        timings["postprocess"] = (t1 - t0) * 1e3 + timings.pop("masks")
-        mask_h, mask_w = unsafe.shape
+        mask_h, mask_w = p_safe.shape
         geo = self.geometry(frame_shape)
         if (mask_w, mask_h) != (geo.model_w, geo.model_h):
             geo = geo.with_model_size(mask_w, mask_h)
+        t1 = time.perf_counter()
+        view = None if ground_view is None else np.asarray(ground_view, np.float64) @ source_from_mask(geo)
+        unsafe = self.evaluator.unsafe(p_safe, p_danger, timings, all_unsafe=not gate.ok, view=view)
+        timings["postprocess"] = (t1 - t0) * 1e3 + timings.pop("masks")
         to_mask = max(geo.sx, geo.sy)  # mask pixels per source pixel, conservative
         t2 = time.perf_counter()
         side = square_side_mask_px(self.settings.square, square_scale(geo))
@@ -321,6 +331,17 @@ class Perception:
         )
         self._index += 1
         return decision
+
+
+def source_from_mask(geo: preprocess.CropGeometry) -> np.ndarray:
+    """The 3x3 affine map of mask pixel coordinates (x, y, 1) to source pixels (`geo.to_source`)."""
+    return np.array(
+        [
+            [1.0 / geo.sx, 0.0, geo.x0 + 0.5 / geo.sx - 0.5],
+            [0.0, 1.0 / geo.sy, geo.y0 + 0.5 / geo.sy - 0.5],
+            [0.0, 0.0, 1.0],
+        ]
+    )
 
 
 def _to_model(geo: preprocess.CropGeometry, px: tuple[float, float] | None) -> tuple[float, float] | None:

@@ -8,6 +8,10 @@ A sent target is held on the ground (`perception.hold_target_s`): its ground poi
 the pose and height at the exposure) is projected into the next frames, and the landing choice keeps
 it while it keeps half the ample clearance there, instead of re-choosing a site against every new
 view of a moving camera. Without a local position or a height nothing is held.
+
+With `perception.e2_register` (opt-in), the same pose and height give each frame's view of the
+ground (`targeting.ground_homography`), which registers the E2 window: an unsafe spot seen in the
+last frames stays where it lies on the ground instead of where it lay in the image.
 """
 
 from __future__ import annotations
@@ -71,9 +75,13 @@ class DecisionPolicy:
         height = self.telemetry.height_m(now_ns, HEIGHT_MAX_AGE_NS)
         min_clear = clearance_px_at(m, height, intr.fx)
         ample = clearance_px_at(self.cfg.perception.ample_clearance_m, height, intr.fx)  # None: configured px
-        pose = None  # the camera's pose at the exposure, for the held target (looked up once)
-        if self.cfg.perception.hold_target_s > 0:
+        pc = self.cfg.perception
+        pose = None  # the camera's pose at the exposure, for the held target and E2 (looked up once)
+        if pc.hold_target_s > 0 or (pc.e2 and pc.e2_register):
             pose = targeting.camera_pose(self.cfg.camera, self.telemetry, frame.t_ns, self.cfg.limits)
+        view = None
+        if pose is not None and pc.e2 and pc.e2_register:
+            view = targeting.ground_homography(intr, pose, height)
         decision = perception.decide(
             result,
             frame.t_ns / 1e9,
@@ -82,6 +90,7 @@ class DecisionPolicy:
             ample_clearance_px=ample,
             reference_px=nadir_pixel(intr, self.cfg.camera, self.telemetry, frame.t_ns, self.cfg.limits),
             held_px=self._held_pixel(intr, frame.t_ns, pose),
+            ground_view=view,
             frame=frame.image,
         )
         self.square_safe = bool(decision.square_safe)
@@ -120,7 +129,9 @@ class DecisionPolicy:
         """Where the held ground point lies in the frame captured at `t_ns` from `pose` (None: none
         held, too old, or the pose then is unknown)."""
         max_age_ns = self.cfg.perception.hold_target_s * 1e9
-        if self._held is None or pose is None or not 0 <= t_ns - self._held_ns <= max_age_ns:
+        if max_age_ns <= 0 or self._held is None or pose is None:  # off, nothing held, or no pose
+            return None
+        if not 0 <= t_ns - self._held_ns <= max_age_ns:
             return None
         return targeting.pixel_of_ground_point(self._held, intr, pose)
 

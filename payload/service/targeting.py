@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from payload import geometry as g
@@ -198,6 +199,30 @@ def pixel_of_ground_point(
         return None
     u, v = g.pixel_for_mount_ray(intr, r_m)
     return (float(u), float(v)) if np.isfinite(u) and np.isfinite(v) else None
+
+
+GROUND_GRID = 5  # source pixels per side of the grid a ground homography is fitted to
+
+
+def ground_homography(intr: g.Intrinsics, pose: CameraPose, height_m: float | None) -> np.ndarray | None:
+    """The 3x3 homography from source pixels (u, v, 1) to the flat ground's local (north, east, 1)
+    under the camera at `pose`, `height_m` above it: fitted to `ground_point` on a grid over the
+    frame (exact for an undistorted camera, a least-squares fit to the lens otherwise). None without
+    a height or when some of the frame does not look at the ground (a view reaching the horizon)."""
+    if height_m is None or not height_m > 0:
+        return None
+    us = np.linspace(0.0, intr.width - 1.0, GROUND_GRID)
+    vs = np.linspace(0.0, intr.height - 1.0, GROUND_GRID)
+    src, dst = [], []
+    for v in vs:
+        for u in us:
+            p = ground_point((float(u), float(v)), intr, pose, height_m)
+            if p is None:
+                return None
+            src.append((u, v))
+            dst.append(p[:2])
+    h, _ = cv2.findHomography(np.asarray(src, np.float64), np.asarray(dst, np.float64), 0)
+    return h if h is not None and np.all(np.isfinite(h)) else None
 
 
 def _angle_deg(a: np.ndarray | tuple[float, ...], b: np.ndarray | tuple[float, ...]) -> float:

@@ -92,6 +92,87 @@ def test_e2_reset_and_shape_change():
         TemporalHistory(0)
 
 
+def translation(dx: float, dy: float) -> np.ndarray:
+    """A view whose mask pixel (x, y) sees the ground cell (x + dx, y + dy): a camera moved by (dx, dy)."""
+    return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
+
+
+def seen_from(ground: np.ndarray, dx: int, dy: int, shape: tuple[int, int]) -> np.ndarray:
+    """The part of a ground-fixed boolean map that a view at offset (dx, dy) sees (False off the map)."""
+    h, w = shape
+    out = np.zeros(shape, bool)
+    ys, xs = np.mgrid[0:h, 0:w]
+    gy, gx = ys + dy, xs + dx
+    inside = (gy >= 0) & (gy < ground.shape[0]) & (gx >= 0) & (gx < ground.shape[1])
+    out[inside] = ground[gy[inside], gx[inside]]
+    return out
+
+
+def test_registered_e2_keeps_a_one_frame_hazard_where_it_lies_on_the_ground_as_the_camera_moves():
+    ground = np.zeros((40, 60), bool)
+    ground[12, 20] = True  # one hazard, seen only in the first frame (then it flickers out)
+    h = TemporalHistory(5)
+    for k in range(6):
+        dx, dy = 2 * k, k  # the camera drifts 2 px east and 1 px south per frame
+        mask = seen_from(ground, dx, dy, (20, 30)) if k == 0 else np.zeros((20, 30), bool)
+        out = h.push(mask, translation(dx, dy))
+        want = seen_from(ground, dx, dy, (20, 30)) if k < 5 else np.zeros((20, 30), bool)
+        assert out.sum() == (k < 5) and np.array_equal(out, want), k  # at (20 - dx, 12 - dy) in frame k
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            arrays(np.bool_, (6, 7)), st.integers(-3, 3), st.integers(-3, 3), st.sampled_from([1.0, -1.0])
+        ),
+        min_size=1,
+        max_size=8,
+    ),
+    st.integers(1, 5),
+)
+def test_registered_e2_is_the_union_of_the_last_n_masks_each_moved_onto_the_current_view(seq, n):
+    """Oracle: each earlier mask placed on a ground canvas at its offset and read back at the current
+    offset; what an earlier view did not see adds nothing. A view's overall sign means nothing."""
+    h = TemporalHistory(n)
+    for i, (mask, dx, dy, sign) in enumerate(seq):
+        out = h.push(mask, sign * translation(dx, dy))
+        want = np.zeros_like(mask)
+        for past, px, py, _ in seq[max(0, i - n + 1) : i + 1]:
+            canvas = np.zeros((30, 30), bool)
+            canvas[10 + py : 16 + py, 10 + px : 17 + px] = past
+            want |= seen_from(canvas, 10 + dx, 10 + dy, mask.shape)
+        assert np.array_equal(out, want)
+
+
+def test_registered_e2_follows_a_turning_camera():
+    """A camera turned by 90 degrees sees the same ground cell at the rotated pixel (oracle: np.rot90)."""
+    first = np.zeros((8, 8), bool)
+    first[1, 5] = True
+    quarter = np.array([[0.0, -1.0, 7.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # (x, y) -> ground (7 - y, x)
+    h = TemporalHistory(3)
+    h.push(first, np.eye(3))
+    out = h.push(np.zeros((8, 8), bool), quarter)
+    assert np.array_equal(out, np.rot90(first, 1))
+
+
+def test_e2_without_a_view_is_the_image_union_as_before():
+    """A frame without a view (no pose, a rejected frame) is taken in image coordinates, and so is
+    everything when the current frame has none."""
+    a, b = np.zeros((4, 4), bool), np.zeros((4, 4), bool)
+    a[0, 0], b[3, 3] = True, True
+    h = TemporalHistory(3)
+    h.push(a)  # no view
+    out = h.push(b, translation(1, 0))
+    assert out[0, 0] and out[3, 3]  # the viewless mask is not moved
+    h = TemporalHistory(3)
+    h.push(a, translation(1, 0))
+    assert np.array_equal(h.push(b), a | b)  # the current frame has no view: as the paper's E2
+    h = TemporalHistory(3)
+    h.push(a, np.zeros((3, 3)))  # not invertible: taken without registration
+    assert np.array_equal(h.push(b, translation(1, 0)), a | b)
+
+
 def test_central_square_fraction_and_pixels():
     assert central_square((100, 200), 0.5) == (25, 75, 75, 125)
     assert central_square((100, 200), 10) == (45, 55, 95, 105)
@@ -134,3 +215,28 @@ def test_site_vote_is_the_fraction_of_safe_frames():
     assert v.frames == 0
     v.update(False)
     assert v.prediction == 0.0 and not v.verdict  # after a reset only the frames since count
+
+
+def test_registered_e2_keeps_a_lone_unsafe_pixel_when_the_view_zooms_out():
+    """The camera climbs to twice its height: each current pixel covers 2 x 2 earlier pixels, and
+    a lone unsafe pixel at any of the four positions must still be unsafe (not sampled away)."""
+    zoom_out = np.diag([2.0, 2.0, 1.0])  # current pixel (x, y) sees the ground cell (2x, 2y)
+    for y, x in [(10, 10), (10, 11), (11, 10), (11, 11), (7, 13)]:
+        first = np.zeros((24, 24), bool)
+        first[y, x] = True
+        h = TemporalHistory(2)
+        h.push(first, np.eye(3))
+        out = h.push(np.zeros((24, 24), bool), zoom_out)
+        assert out[y // 2, x // 2] or out[(y + 1) // 2, (x + 1) // 2], (y, x)
+        assert out.sum() <= 4  # at most the pixels round it
+
+
+def test_registered_e2_takes_a_view_it_cannot_map_onto_the_current_frame_unmoved():
+    """A current frame whose lower rows lie behind an earlier view's horizon (the homography's w
+    changes sign at y = 4): that earlier mask is taken in image coordinates, never dropped."""
+    first = np.zeros((8, 8), bool)
+    first[2, 3] = True
+    through_horizon = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -0.25, 1.0]])
+    h = TemporalHistory(2)
+    h.push(first, np.linalg.inv(through_horizon))  # current -> earlier pixels is `through_horizon`
+    assert np.array_equal(h.push(np.zeros((8, 8), bool), np.eye(3)), first)

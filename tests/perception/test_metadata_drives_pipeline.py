@@ -165,3 +165,21 @@ def test_a_held_pixel_replaces_the_previous_frames_pixel_and_is_kept_while_it_ha
     assert held.landing_px == (22.0, 16.0)
     no_room = p.decide(result(p_safe), 0.2, (SIZE, SIZE), reference_px=(9.0, 16.0), held_px=(9.0, 3.0))
     assert no_room.landing_px == nearest
+
+
+def test_a_ground_view_registers_the_e2_window_in_source_pixels():
+    """The service passes each frame's source pixel -> ground homography; a hazard seen once stays
+    on its ground point. Source frames twice the model's size: the view is composed with the crop."""
+    p = Perception(META, PerceptionConfig(e1=False, **NO_LANDING), SPEC)
+
+    def view(east_m: float) -> np.ndarray:  # 0.1 m per source pixel, the camera `east_m` along u
+        return np.array([[0.1, 0.0, east_m], [0.0, 0.1, 0.0], [0.0, 0.0, 1.0]])
+
+    clear = np.full((SIZE, SIZE), 0.9, np.float32)
+    first = p.decide(result(one_unsafe_pixel()), 0.0, (2 * SIZE, 2 * SIZE), ground_view=view(0.0))
+    assert np.argwhere(first.unsafe_mask).tolist() == [[16, 16]]
+    moved = p.decide(result(clear), 0.1, (2 * SIZE, 2 * SIZE), ground_view=view(0.8))
+    # 0.8 m = 8 source pixels = 4 mask pixels: the hazard is now 4 mask pixels to the left
+    assert np.argwhere(moved.unsafe_mask).tolist() == [[16, 12]]
+    still = p.decide(result(clear), 0.2, (2 * SIZE, 2 * SIZE))  # no view: in image coordinates
+    assert np.argwhere(still.unsafe_mask).tolist() == [[16, 16]]

@@ -51,6 +51,7 @@ class StandInPerception:
         ample_clearance_px=None,
         reference_px=None,
         held_px=None,
+        ground_view=None,
         frame=None,
     ):
         self.calls.append(
@@ -62,6 +63,7 @@ class StandInPerception:
                 ample=ample_clearance_px,
                 reference=reference_px,
                 held=held_px,
+                view=ground_view,
                 frame=frame,
             )
         )
@@ -411,3 +413,41 @@ def test_nothing_is_held_without_a_local_position_or_when_no_target_went_out():
     perc.decision = decision()
     p.decide(frame(), None, perc, T)
     assert perc.calls[1]["held"] is None
+
+
+# --- the E2 window is registered to the ground ---------------------------------------------------
+
+
+def test_each_frame_goes_to_perception_with_its_view_of_the_ground():
+    """A level nadir camera heading north at (2, 1), HEIGHT up: the principal point sees (2, 1) on
+    the ground, and a pixel fx px to the right sees 1 m per (fx / HEIGHT) px further east (closed form)."""
+    tel = moved(Telemetry(), 2.0, 1.0, T)
+    perc = StandInPerception(decision())
+    cfg = config()
+    cfg.perception.e2_register = True
+    policy(cfg, tel).decide(frame(), None, perc, T)
+    view = perc.calls[0]["view"]
+    cx, cy = W / 2, H / 2  # the spec's principal point
+    for (u, v), (north, east) in [
+        ((cx, cy), (2.0, 1.0)),
+        ((cx + FX, cy), (2.0, 1.0 + HEIGHT)),
+        ((cx, cy - FX / 2), (2.0 + HEIGHT / 2, 1.0)),
+    ]:
+        g = view @ np.array([u, v, 1.0])
+        assert g[:2] / g[2] == pytest.approx((north, east), abs=1e-6)
+
+
+def test_no_view_by_default_nor_without_a_position_nor_with_e2_off():
+    views = []
+    for cfg_change, tel in [
+        ({}, None),  # off by default (docs/sim.md round 12)
+        ({"e2_register": True}, telemetry()),  # attitude and height, no local position
+        ({"e2_register": True, "e2": False}, None),
+    ]:
+        cfg = config()
+        for key, value in cfg_change.items():
+            setattr(cfg.perception, key, value)
+        perc = StandInPerception(decision())
+        policy(cfg, tel or moved(Telemetry(), 0.0, 0.0, T)).decide(frame(), None, perc, T)
+        views.append(perc.calls[0]["view"])
+    assert views == [None, None, None]

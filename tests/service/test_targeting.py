@@ -21,6 +21,7 @@ from payload.service.targeting import (
     ATTITUDE_MATCH_NS,
     TELEMETRY_MAX_AGE_NS,
     camera_pose,
+    ground_homography,
     ground_point,
     intrinsics_for,
     nadir_pixel,
@@ -491,12 +492,16 @@ def test_no_nadir_pixel_without_attitude_or_when_the_camera_faces_away_from_the_
 # --- a held target: ground point <-> pixel, for the landing choice -------------------------------
 
 
-@settings(max_examples=60, deadline=None)
-@given(
+# a pixel of a fixed-mount camera on a tilted, turned vehicle anywhere within 50 m of home
+PIXEL_ON_A_FIXED_MOUNT = dict(
     roll=st.floats(-20, 20), pitch=st.floats(-20, 20), yaw=st.floats(-180, 180),
     u=st.floats(0, W), v=st.floats(0, H), n=st.floats(-50, 50), e=st.floats(-50, 50),
     mount=st.sampled_from([(0.0, -90.0, 0.0), (10.0, -75.0, 0.0), (0.0, -80.0, 30.0)]),
 )  # fmt: skip
+
+
+@settings(max_examples=60, deadline=None)
+@given(**PIXEL_ON_A_FIXED_MOUNT)
 def test_the_ground_point_of_a_pixel_is_where_its_ray_meets_flat_ground(roll, pitch, yaw, u, v, n, e, mount):
     vehicle = tuple(math.radians(a) for a in (roll, pitch, yaw))
     cam = CameraConfig(hfov_deg=HFOV, mount_roll_deg=mount[0], mount_pitch_deg=mount[1],
@@ -582,3 +587,36 @@ def test_no_ground_point_without_a_height_or_above_the_horizon_and_no_pixel_behi
     assert pixel_of_ground_point((0.0, 0.0, -2 * HEIGHT), intr, pose) is None  # above the camera
     forward = CameraConfig(hfov_deg=HFOV, use_gimbal_attitude=False, mount_pitch_deg=0.0)
     assert ground_point((CX, 10.0), intr, camera_pose(forward, tel, CAPTURE), HEIGHT) is None  # sky
+
+
+# --- the E2 window's registration: a frame's view of the ground ----------------------------------
+
+
+@settings(max_examples=60, deadline=None)
+@given(**PIXEL_ON_A_FIXED_MOUNT)
+def test_a_frames_ground_homography_takes_each_pixel_where_the_oracle_ray_meets_the_ground(
+    roll, pitch, yaw, u, v, n, e, mount
+):
+    vehicle = tuple(math.radians(a) for a in (roll, pitch, yaw))
+    cam = CameraConfig(hfov_deg=HFOV, mount_roll_deg=mount[0], mount_pitch_deg=mount[1],
+                       mount_yaw_deg=mount[2], use_gimbal_attitude=False)  # fmt: skip
+    pos = (n, e, -HEIGHT - 3.0)
+    pose = camera_pose(cam, telemetry(vehicle=vehicle, position=pos), CAPTURE, WIDE)
+    h = ground_homography(intrinsics_for(cam, W, H), pose, HEIGHT)
+    assert h is not None
+    mapped = h @ np.array([u, v, 1.0])
+    mount_rad = tuple(math.radians(a) for a in mount)
+    r_b = oracle.body_from_fixed_mount(oracle.mount_ray(u, v, FX, FX, CX, CY), mount_rad)
+    want = oracle.ground_point(pos, oracle.attitude(*vehicle).apply(r_b), HEIGHT)
+    # 0.1 mm: the homography is a least-squares fit (exact in theory here, float noise at 50 m)
+    assert mapped[:2] / mapped[2] == pytest.approx(tuple(want[:2]), abs=1e-4)
+
+
+def test_no_ground_homography_without_a_height_or_for_a_view_that_reaches_the_horizon():
+    intr = intrinsics_for(CameraConfig(hfov_deg=HFOV), W, H)
+    tel = telemetry(vehicle=(0.0, 0.0, 0.0), position=(0.0, 0.0, -HEIGHT))
+    down = CameraConfig(hfov_deg=HFOV, use_gimbal_attitude=False)
+    assert ground_homography(intr, camera_pose(down, tel, CAPTURE), None) is None
+    assert ground_homography(intr, camera_pose(down, tel, CAPTURE), 0.0) is None
+    ahead = CameraConfig(hfov_deg=HFOV, use_gimbal_attitude=False, mount_pitch_deg=-20.0)  # sky in view
+    assert ground_homography(intr, camera_pose(ahead, tel, CAPTURE, WIDE), HEIGHT) is None
