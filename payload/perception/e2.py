@@ -67,12 +67,11 @@ class TemporalHistory:
         h, w = self._window[-1][0].shape
         out = self._window[-1][0] > 0
         for past, past_view in list(self._window)[:-1]:
-            if past_view is None:
-                out |= past > 0
-                continue
-            to_past = np.linalg.solve(past_view, view)  # current mask pixel -> that frame's mask pixel
-            spread = stretch(to_past, w, h)
-            if not math.isfinite(spread):  # the current frame reaches past that view's horizon
+            # current mask pixel -> that frame's mask pixel; none, or through that view's horizon:
+            # the mask is taken in image coordinates
+            to_past = None if past_view is None else np.linalg.solve(past_view, view)
+            spread = math.inf if to_past is None else stretch(to_past, w, h)
+            if not math.isfinite(spread):
                 out |= past > 0
                 continue
             r = int(spread // 2)  # a current pixel spans this many earlier ones each side

@@ -280,7 +280,7 @@ class Perception:
         if (mask_w, mask_h) != (geo.model_w, geo.model_h):
             geo = geo.with_model_size(mask_w, mask_h)
         t1 = time.perf_counter()
-        view = None if ground_view is None else np.asarray(ground_view, np.float64) @ source_from_mask(geo)
+        view = None if ground_view is None else np.asarray(ground_view, np.float64) @ geo.source_from_model()
         unsafe = self.evaluator.unsafe(p_safe, p_danger, timings, all_unsafe=not gate.ok, view=view)
         timings["postprocess"] = (t1 - t0) * 1e3 + timings.pop("masks")
         to_mask = max(geo.sx, geo.sy)  # mask pixels per source pixel, conservative
@@ -331,17 +331,6 @@ class Perception:
         )
         self._index += 1
         return decision
-
-
-def source_from_mask(geo: preprocess.CropGeometry) -> np.ndarray:
-    """The 3x3 affine map of mask pixel coordinates (x, y, 1) to source pixels (`geo.to_source`)."""
-    return np.array(
-        [
-            [1.0 / geo.sx, 0.0, geo.x0 + 0.5 / geo.sx - 0.5],
-            [0.0, 1.0 / geo.sy, geo.y0 + 0.5 / geo.sy - 0.5],
-            [0.0, 0.0, 1.0],
-        ]
-    )
 
 
 def _to_model(geo: preprocess.CropGeometry, px: tuple[float, float] | None) -> tuple[float, float] | None:

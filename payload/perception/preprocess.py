@@ -74,6 +74,16 @@ class CropGeometry:
         y = (np.asarray(v, dtype=np.float64) - self.y0 + 0.5) * self.sy - 0.5
         return x, y
 
+    def source_from_model(self) -> np.ndarray:
+        """`to_source` as a 3x3 affine matrix on (x, y, 1), for composing with homographies."""
+        return np.array(
+            [
+                [1.0 / self.sx, 0.0, self.x0 + 0.5 / self.sx - 0.5],
+                [0.0, 1.0 / self.sy, self.y0 + 0.5 / self.sy - 0.5],
+                [0.0, 0.0, 1.0],
+            ]
+        )
+
     def with_model_size(self, model_w: int, model_h: int) -> CropGeometry:
         """The same crop seen at another resolution (e.g. a model output smaller than its input)."""
         return CropGeometry(
