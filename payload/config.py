@@ -51,6 +51,7 @@ class PerceptionConfig:
     ample_clearance_px: float = 128.0  # clearance that is enough: the nearest pixel with it wins (0: off)
     ample_clearance_m: float = 3.0  # > 0: the same in metres, used whenever the height is known
     hold_target_s: float = 2.0  # keep a sent target's ground point while roomy, this long (0: off)
+    max_divert_m: float = 0.0  # > 0: in a landing mode, no target farther than this from where it began
 
 
 @dataclass
@@ -282,7 +283,7 @@ def validate_perception(p: PerceptionConfig) -> None:
         raise ConfigError(f"config key perception.e2_history: {p.e2_history} must be >= 1 (0: model default)")
     if p.square <= 0:
         raise ConfigError(f"config key perception.square: {p.square} must be > 0")
-    for name in ("ample_clearance_px", "ample_clearance_m", "hold_target_s"):
+    for name in ("ample_clearance_px", "ample_clearance_m", "hold_target_s", "max_divert_m"):
         v = getattr(p, name)
         if not v >= 0:  # also NaN
             raise ConfigError(f"config key perception.{name}: {v} must be >= 0 (0: off)")

@@ -162,7 +162,11 @@ class MavlinkSession:
                 self._on_reboot("heartbeat returned after a gap")
             elif first:
                 self._request_intervals("autopilot found")
+            if msg.get_srcComponent() == link.target_component:
+                self.telemetry.update(msg, now_ns)  # its mode: where a landing began (divert limit)
             return
+        if kind == "HEARTBEAT":
+            return  # a GCS's, a companion's or a camera's: says nothing about the vehicle's mode
         if (
             kind in BOOT_MS_MESSAGES
             and msg.get_srcComponent() == link.target_component

@@ -16,6 +16,14 @@ GIMBAL_FLAGS_YAW_IN_EARTH_FRAME = 64
 MAX_RATE_ABS = 2 * math.pi  # |angle| of any attitude field beyond this is not an attitude
 ROTATION_PITCH_270 = 25  # MAV_SENSOR_ROTATION_PITCH_270: facing down
 SIGNAL_QUALITY_INVALID = 1  # DISTANCE_SENSOR.signal_quality: 0 unknown, 1 invalid, 100 perfect
+# Landing modes in HEARTBEAT.custom_mode (tests check them against pymavlink's mode tables)
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_PX4 = 12
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+COPTER_TYPES = frozenset({2, 3, 4, 13, 14, 15, 29})  # MAV_TYPE quad, coaxial, heli, hexa, octo, tri, dodeca
+ARDUCOPTER_LAND = 9  # ArduCopter's LAND mode number
+PX4_MAIN_AUTO = 4  # px4_custom_mode.h: main mode AUTO in bits 16-23
+PX4_SUB_LANDING = frozenset({6, 9})  # sub modes AUTO_LAND and AUTO_PRECLAND in bits 24-31
 
 
 @dataclass(frozen=True)
@@ -44,6 +52,25 @@ class Scalar:
 
 
 @dataclass(frozen=True)
+class Flag:
+    value: bool
+    rx_ns: int
+
+
+def is_landing_mode(autopilot: int, mav_type: int, base_mode: int, custom_mode: int) -> bool:
+    """True when a HEARTBEAT says the vehicle is in a mode that lands it where a target says: ArduCopter
+    LAND, PX4 AUTO.LAND or AUTO.PRECLAND. Other autopilots and vehicle types: False (unknown)."""
+    if not base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return False
+    if autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return mav_type in COPTER_TYPES and custom_mode == ARDUCOPTER_LAND
+    if autopilot == MAV_AUTOPILOT_PX4:
+        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+        return main == PX4_MAIN_AUTO and sub in PX4_SUB_LANDING
+    return False
+
+
+@dataclass(frozen=True)
 class Position:
     north: float
     east: float
@@ -60,6 +87,7 @@ class Telemetry:
     rangefinder: Scalar | None = None  # metres, downward sensor
     relative_alt: Scalar | None = None  # metres above home
     local_position: Position | None = None
+    landing_mode: Flag | None = None  # the autopilot's last HEARTBEAT: in a landing mode or not
     gimbal_seen: bool = False  # a gimbal has reported since start (kept across `clear()`)
     rangefinder_seen: bool = False  # a valid downward rangefinder has reported (kept across `clear()`)
     height_range_m: tuple[float, float] = (0.3, 150.0)  # heights outside are not heights
@@ -70,7 +98,10 @@ class Telemetry:
     def update(self, msg: Any, rx_ns: int) -> None:
         """Take one received MAVLink message (others, and non-finite or impossible values, are ignored)."""
         kind = msg.get_type()
-        if kind == "ATTITUDE":
+        if kind == "HEARTBEAT":
+            modes = (int(msg.autopilot), int(msg.type), int(msg.base_mode), int(msg.custom_mode))
+            self.landing_mode = Flag(is_landing_mode(*modes), rx_ns)
+        elif kind == "ATTITUDE":
             rpy = (float(msg.roll), float(msg.pitch), float(msg.yaw))
             if not all(math.isfinite(a) and abs(a) <= MAX_RATE_ABS for a in rpy):
                 return
@@ -170,9 +201,15 @@ class Telemetry:
         p = self.local_position
         return p if p is not None and now_ns - p.rx_ns <= max_age_ns else None
 
+    def landing(self, now_ns: int, max_age_ns: int) -> bool:
+        """The last HEARTBEAT, no older than `max_age_ns`, said the vehicle is in a landing mode."""
+        f = self.landing_mode
+        return f is not None and f.value and now_ns - f.rx_ns <= max_age_ns
+
     def clear(self) -> None:
         """Drop everything (after an autopilot reboot)."""
         self.attitude = self.gimbal = self.rangefinder = self.relative_alt = self.local_position = None
+        self.landing_mode = None
         self._attitudes.clear()
         self._gimbals.clear()
         self._positions.clear()

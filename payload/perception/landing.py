@@ -61,6 +61,26 @@ def clearance_px_from_metres(metres: float, distance_m: float, focal_px: float) 
     return metres * focal_px / distance_m
 
 
+def within_reach(
+    shape: tuple[int, int], to_ground: np.ndarray, anchor: tuple[float, float], radius: float
+) -> np.ndarray:
+    """Boolean [H, W] mask of the pixels whose ground point lies within `radius` of `anchor`.
+
+    `to_ground` is the 3x3 homography from pixel (x, y, 1) to the ground's (north, east, 1), the
+    service's view of flat ground; a pixel that maps through the horizon is out of reach."""
+    h, w = shape
+    xs, ys = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    m = np.asarray(to_ground, np.float64)
+    den = m[2, 0] * xs + m[2, 1] * ys + m[2, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n = (m[0, 0] * xs + m[0, 1] * ys + m[0, 2]) / den - anchor[0]
+        e = (m[1, 0] * xs + m[1, 1] * ys + m[1, 2]) / den - anchor[1]
+        reach = n * n + e * e <= radius * radius
+    # the sign of the denominator tells the ground in front of the camera from the mirror behind it
+    centre = m[2, 0] * (w - 1) / 2.0 + m[2, 1] * (h - 1) / 2.0 + m[2, 2]
+    return reach & (den * np.sign(centre) > 0)
+
+
 def clearance_map(safe: np.ndarray) -> np.ndarray:
     """Approximate clearance (float32, mask pixels) of every pixel; 0 on unsafe pixels."""
     return _transform(safe, 5)

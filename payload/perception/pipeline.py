@@ -255,6 +255,7 @@ class Perception:
         reference_px: tuple[float, float] | None = None,
         held_px: tuple[float, float] | None = None,
         ground_view: np.ndarray | None = None,
+        reach: Reach | None = None,
         preprocess_ms: float | None = None,
         frame: np.ndarray | None = None,
     ) -> FrameDecision:
@@ -266,7 +267,10 @@ class Perception:
         previous frame's pixel, which a moving camera no longer sees at the same place.
         `ground_view`: the homography from this frame's source pixels to the ground plane (the
         service's, from the pose and height at the exposure); with it the E2 window is registered to
-        the ground (see `e2`)."""
+        the ground (see `e2`).
+        `reach`: the divert limit (the service's, in a landing mode): only ground within its radius
+        of its anchor may be chosen, and the limit's edge counts as a hazard for the clearance; with
+        no view of the ground in it, no pixel may be chosen."""
         timings: dict[str, float] = {
             "preprocess": self.last_preprocess_ms if preprocess_ms is None else preprocess_ms
         }
@@ -293,8 +297,11 @@ class Perception:
         held = _to_model(geo, held_px)
         previous = held if held is not None else _to_model(geo, self._previous)
         ample_src = self.cfg.ample_clearance_px if ample_clearance_px is None else float(ample_clearance_px)
+        candidates = ~unsafe
+        if reach is not None:
+            candidates &= _reachable(reach, geo, candidates.shape)
         choice = landing.choose_landing_pixel(
-            ~unsafe,
+            candidates,
             max(min_src, 0.0) * to_mask,
             previous,
             self.cfg.hysteresis_px * to_mask,
@@ -331,6 +338,24 @@ class Perception:
         )
         self._index += 1
         return decision
+
+
+@dataclass(frozen=True)
+class Reach:
+    """The divert limit for one frame: `view` maps this frame's source pixels to the ground's (north,
+    east) (None: unknown), `anchor` is where the landing began, `radius_m` how far it may go."""
+
+    view: np.ndarray | None
+    anchor: tuple[float, float]
+    radius_m: float
+
+
+def _reachable(reach: Reach, geo: preprocess.CropGeometry, shape: tuple[int, int]) -> np.ndarray:
+    """The mask pixels the divert limit allows (none without a view of the ground)."""
+    if reach.view is None:
+        return np.zeros(shape, bool)
+    to_ground = np.asarray(reach.view, np.float64) @ geo.source_from_model()
+    return landing.within_reach(shape, to_ground, reach.anchor, reach.radius_m)
 
 
 def _to_model(geo: preprocess.CropGeometry, px: tuple[float, float] | None) -> tuple[float, float] | None:

@@ -12,6 +12,11 @@ view of a moving camera. Without a local position or a height nothing is held.
 With `perception.e2_register` (opt-in), the same pose and height give each frame's view of the
 ground (`targeting.ground_homography`), which registers the E2 window: an unsafe spot seen in the
 last frames stays where it lies on the ground instead of where it lay in the image.
+
+With `perception.max_divert_m` (opt-in), a landing stays near where it began: from the first frame
+after the autopilot's HEARTBEAT says it is landing (ArduCopter LAND, PX4 AUTO.LAND / AUTO.PRECLAND),
+only ground within that radius of the vehicle's position then may be chosen; without a view of the
+ground, no target. The anchor is dropped when the vehicle leaves the landing mode.
 """
 
 from __future__ import annotations
@@ -24,12 +29,14 @@ from payload.config import Config
 from payload.mavlink import messages as mm
 from payload.mavlink.announce import Announcer
 from payload.mavlink.telemetry import Telemetry
+from payload.perception.pipeline import Reach
 from payload.service import targeting
 from payload.service.targeting import Target, intrinsics_for, nadir_pixel, solve_target
 
 log = logging.getLogger("payload.service")
 
 HEIGHT_MAX_AGE_NS = 1_000_000_000
+MODE_MAX_AGE_NS = 3_000_000_000  # a HEARTBEAT (1 Hz) older than this says nothing about the mode now
 
 
 @dataclass(frozen=True)
@@ -54,6 +61,7 @@ class DecisionPolicy:
         self._intrinsics: dict[tuple[int, int], Any] = {}
         self._held: tuple[float, float, float] | None = None  # the last sent target's ground point, NED
         self._held_ns = 0  # capture time of its frame
+        self._anchor: tuple[float, float] | None = None  # where the landing began (north, east)
 
     def intrinsics_for(self, shape: tuple[int, ...]) -> Any:
         """Intrinsics for a source frame shape (config values scaled to the frames received; cached)."""
@@ -76,12 +84,15 @@ class DecisionPolicy:
         min_clear = clearance_px_at(m, height, intr.fx)
         ample = clearance_px_at(self.cfg.perception.ample_clearance_m, height, intr.fx)  # None: configured px
         pc = self.cfg.perception
-        pose = None  # the camera's pose at the exposure, for the held target and E2 (looked up once)
-        if pc.hold_target_s > 0 or (pc.e2 and pc.e2_register):
+        anchor = self._landing_anchor(now_ns)
+        register = pc.e2 and pc.e2_register
+        pose = None  # the camera's pose at the exposure, for the held target, E2 and the divert limit
+        if pc.hold_target_s > 0 or register or anchor is not None:
             pose = targeting.camera_pose(self.cfg.camera, self.telemetry, frame.t_ns, self.cfg.limits)
         view = None
-        if pose is not None and pc.e2 and pc.e2_register:
+        if pose is not None and (register or anchor is not None):
             view = targeting.ground_homography(intr, pose, height)
+        reach = None if anchor is None else Reach(view, anchor, pc.max_divert_m)
         decision = perception.decide(
             result,
             frame.t_ns / 1e9,
@@ -90,7 +101,8 @@ class DecisionPolicy:
             ample_clearance_px=ample,
             reference_px=nadir_pixel(intr, self.cfg.camera, self.telemetry, frame.t_ns, self.cfg.limits),
             held_px=self._held_pixel(intr, frame.t_ns, pose),
-            ground_view=view,
+            ground_view=view if register else None,
+            reach=reach,
             frame=frame.image,
         )
         self.square_safe = bool(decision.square_safe)
@@ -100,8 +112,10 @@ class DecisionPolicy:
         target = None
         if decision.gate_reason:
             reason = f"frame rejected: {decision.gate_reason}"
+        elif reach is not None and view is None:
+            reason = "divert limit set but no view of the ground (pose or height unknown)"
         elif decision.landing_px is None:
-            reason = "no pixel is safe enough"
+            reason = "no pixel is safe enough" + ("" if reach is None else " within the divert limit")
         elif not perception.history_full:
             reason = "E2 history not yet full"  # too few frames to trust that a hazard is not flickering
         elif m > 0 and height is None:
@@ -124,6 +138,24 @@ class DecisionPolicy:
         self.no_target_reason = ""
         self.announcer.update("site", "ok", mm.SEVERITY["info"], "landing site found")
         return Outgoing(frame.index, frame.t_ns, target)
+
+    def _landing_anchor(self, now_ns: int) -> tuple[float, float] | None:
+        """Where the current landing began (the vehicle's north, east), or None: no divert limit, not
+        landing, or no position yet. Set at the first frame of a landing, dropped when it ends."""
+        if self.cfg.perception.max_divert_m <= 0 or not self.telemetry.landing(now_ns, MODE_MAX_AGE_NS):
+            self._anchor = None
+            return None
+        if self._anchor is None:
+            pos = self.telemetry.fresh_position(now_ns, HEIGHT_MAX_AGE_NS)
+            if pos is not None:
+                self._anchor = (pos.north, pos.east)
+                log.info(
+                    "decision: landing began at N %.1f E %.1f m (divert limit %.0f m)",
+                    pos.north,
+                    pos.east,
+                    self.cfg.perception.max_divert_m,
+                )
+        return self._anchor
 
     def _held_pixel(self, intr: Any, t_ns: int, pose: Any) -> tuple[float, float] | None:
         """Where the held ground point lies in the frame captured at `t_ns` from `pose` (None: none

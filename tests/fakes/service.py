@@ -95,3 +95,15 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+class LatchedLink:
+    """An open link latched to autopilot system 1 component 1, for feeding `session.handle` by hand."""
+
+    state = "open"
+    system_id = 1
+    target_component = 1
+    latched = True
+
+    def send(self, msg) -> bool:
+        return True

@@ -52,6 +52,7 @@ class StandInPerception:
         reference_px=None,
         held_px=None,
         ground_view=None,
+        reach=None,
         frame=None,
     ):
         self.calls.append(
@@ -64,6 +65,7 @@ class StandInPerception:
                 reference=reference_px,
                 held=held_px,
                 view=ground_view,
+                reach=reach,
                 frame=frame,
             )
         )

@@ -21,7 +21,7 @@ from payload.mavlink.telemetry import Scalar, Telemetry
 from payload.service.app import Service
 from payload.service.capture import Frame
 from payload.service.targeting import intrinsics_for, solve_target
-from tests.fakes.service import META
+from tests.fakes.service import META, LatchedLink
 
 NOW = 10_000_000_000
 MS = 1_000_000
@@ -172,16 +172,6 @@ def test_capture_latency_estimate_from_a_flashing_screen():
     assert estimate_ms(obs, period_ns / 1e9) == pytest.approx(120.0, abs=8.0)
 
 
-class _Link:
-    state = "open"
-    system_id = 1
-    target_component = 1
-    latched = True
-
-    def send(self, msg) -> bool:
-        return True
-
-
 def _from(kind: str, sysid: int, compid: int, **fields):
     return SimpleNamespace(
         get_type=lambda: kind,
@@ -194,7 +184,7 @@ def _from(kind: str, sysid: int, compid: int, **fields):
 
 def test_telemetry_is_taken_only_from_the_component_that_owns_it():
     svc = _service()
-    svc.session.link = _Link()
+    svc.session.link = LatchedLink()
     tel = svc.session.telemetry
     rng = dict(orientation=25, min_distance=20, max_distance=4000, current_distance=800, signal_quality=100)
     gim = dict(q=_quat_pitch(-90.0), flags=32)
