@@ -25,6 +25,12 @@ anything the view holds, and the rule would fall back to the most open spot, and
 still >= the minimum and >= best - hysteresis, keep it (the target does not jump between similar
 sites); else take, among pixels within `TIE_PX` of `best`, the one nearest the image centre. None
 when no pixel has the minimum clearance (nothing safe is never a target).
+
+An `allowed` mask (the service's divert limit) bounds where the pixel may lie; the clearance is
+still measured against the unsafe ground and the frame's outside only. The limit's edge is no
+hazard: counted as one, it trimmed the room of every site near it, so that low over the ground,
+with little of the view inside the limit, a site there went in and out of "safe enough" from one
+frame to the next and ArduPilot paused its descent over it (docs/sim.md, round 16).
 """
 
 from __future__ import annotations
@@ -132,16 +138,22 @@ def choose_landing_pixel(
     ample: float = 0.0,
     reference: tuple[float, float] | None = None,
     held: tuple[float, float] | None = None,
+    allowed: np.ndarray | None = None,
 ) -> LandingChoice | None:
-    """The landing pixel of a boolean safe mask (see module doc), or None. Lengths in mask pixels."""
+    """The landing pixel of a boolean safe mask (see module doc), or None. Lengths in mask pixels;
+    `allowed` (boolean, the mask's shape): where the pixel may lie (None: anywhere)."""
     if not safe.any():
         return None
-    dist = clearance_map(safe)
+    dist = _within(clearance_map(safe), allowed)
     best = float(dist.max())
+    if best <= 0:  # nothing safe where the pixel may lie
+        return None
     h, w = safe.shape
     if ample > 0:
         ample = min(ample, AMPLE_VIEW_SHARE * min(h, w) / 2.0)  # what the view can hold
-        choice = _nearest_ample(safe, dist, max(ample, min_clearance), reference, held, min_clearance)
+        choice = _nearest_ample(
+            safe, dist, max(ample, min_clearance), reference, held, min_clearance, allowed
+        )
         if choice is not None:
             return choice
     if previous is not None:
@@ -155,7 +167,13 @@ def choose_landing_pixel(
         c = exact_clearance(safe, x, y, float(dist[y, x]))
         if c >= min_clearance:
             return LandingChoice(x, y, c)
-    return _fallback_exact(safe, min_clearance)
+    return _fallback_exact(safe, min_clearance, allowed)
+
+
+def _within(dist: np.ndarray, allowed: np.ndarray | None) -> np.ndarray:
+    """A clearance map with 0 wherever the pixel may not lie (unchanged when `allowed` is None): the
+    searches below take only pixels rated > 0, and `_exact_at` only those."""
+    return dist if allowed is None else np.where(allowed, dist, np.float32(0.0))
 
 
 def _nearest_ample(
@@ -165,6 +183,7 @@ def _nearest_ample(
     reference: tuple[float, float] | None,
     held: tuple[float, float] | None = None,
     min_clearance: float = 0.0,
+    allowed: np.ndarray | None = None,
 ) -> LandingChoice | None:
     """The reference pixel (default: the centre) when its exact clearance is >= `ample`, else the
     `held` pixel when it has `HOLD_SHARE` of that (and the minimum), else the nearest pixel with
@@ -176,25 +195,31 @@ def _nearest_ample(
         if kept is not None and kept.clearance >= need:
             return kept
     for need in (ample * AMPLE_MARGIN, ample):
-        choice = _nearest_with(safe, dist, need, rx, ry)
+        choice = _nearest_with(safe, dist, need, rx, ry, allowed)
         if choice is not None:
             return choice
     return None
 
 
 def _exact_at(safe: np.ndarray, dist: np.ndarray, pixel: tuple[float, float]) -> LandingChoice | None:
-    """`pixel` (rounded) with its exact clearance when it lies in the mask and is safe, else None."""
+    """`pixel` (rounded) with its exact clearance when it lies in the mask and `dist` rates it > 0
+    (safe, and allowed), else None."""
     h, w = safe.shape
     if not all(math.isfinite(c) for c in pixel):
         return None
     x, y = round(pixel[0]), round(pixel[1])
-    if not (0 <= x < w and 0 <= y < h and safe[y, x]):
+    if not (0 <= x < w and 0 <= y < h and dist[y, x] > 0):
         return None
     return LandingChoice(x, y, exact_clearance(safe, x, y, float(dist[y, x])))
 
 
 def _nearest_with(
-    safe: np.ndarray, dist: np.ndarray, need: float, rx: float, ry: float
+    safe: np.ndarray,
+    dist: np.ndarray,
+    need: float,
+    rx: float,
+    ry: float,
+    allowed: np.ndarray | None = None,
 ) -> LandingChoice | None:
     """The pixel nearest (rx, ry) whose exact clearance is >= `need`, or None.
 
@@ -211,8 +236,8 @@ def _nearest_with(
     choice = _first_with(safe, dist, xs, ys, nearest[np.argsort(d2[nearest], kind="stable")], need)
     if choice is not None or k == d2.size:  # found, or every candidate was checked exactly
         return choice
-    precise = _precise_map(safe)
-    ys, xs = np.nonzero(precise >= need - 1e-3)  # float32 vs exact: rechecked
+    precise = _within(_precise_map(safe), allowed)
+    ys, xs = np.nonzero(precise >= max(need - 1e-3, 1e-3))  # float32 vs exact: rechecked
     order = np.argsort((xs - rx) ** 2 + (ys - ry) ** 2, kind="stable")
     return _first_with(safe, precise, xs, ys, order, need)
 
@@ -230,9 +255,11 @@ def _first_with(
     return None
 
 
-def _fallback_exact(safe: np.ndarray, min_clearance: float) -> LandingChoice | None:
+def _fallback_exact(
+    safe: np.ndarray, min_clearance: float, allowed: np.ndarray | None = None
+) -> LandingChoice | None:
     """Rare path: the chamfer estimate overrated every top candidate; use the exact transform."""
-    dist = _precise_map(safe)
+    dist = _within(_precise_map(safe), allowed)
     best = float(dist.max())
     if best < min_clearance or best <= 0:
         return None

@@ -269,8 +269,8 @@ class Perception:
         service's, from the pose and height at the exposure); with it the E2 window is registered to
         the ground (see `e2`).
         `reach`: the divert limit (the service's, in a landing mode): only ground within its radius
-        of its anchor may be chosen, and the limit's edge counts as a hazard for the clearance; with
-        no view of the ground in it, no pixel may be chosen."""
+        of its anchor may be chosen (its clearance still measured against the unsafe ground only:
+        the limit's edge is no hazard); with no view of the ground in it, no pixel may be chosen."""
         timings: dict[str, float] = {
             "preprocess": self.last_preprocess_ms if preprocess_ms is None else preprocess_ms
         }
@@ -297,17 +297,15 @@ class Perception:
         held = _to_model(geo, held_px)
         previous = held if held is not None else _to_model(geo, self._previous)
         ample_src = self.cfg.ample_clearance_px if ample_clearance_px is None else float(ample_clearance_px)
-        candidates = ~unsafe
-        if reach is not None:
-            candidates &= _reachable(reach, geo, candidates.shape)
         choice = landing.choose_landing_pixel(
-            candidates,
+            ~unsafe,
             max(min_src, 0.0) * to_mask,
             previous,
             self.cfg.hysteresis_px * to_mask,
             max(ample_src, 0.0) * to_mask,
             _to_model(geo, reference_px),
             held,
+            allowed=None if reach is None else _reachable(reach, geo, unsafe.shape),
         )
         landing_px = clearance = None
         if choice is not None:

@@ -62,6 +62,42 @@ def test_landing_pixel_is_safe_with_exact_clearance_at_least_the_minimum(safe, m
     assert choice.clearance >= truth.max() - 1.0  # near the best (chamfer estimate + tie band)
 
 
+@settings(max_examples=150, deadline=None)
+@given(st.one_of(masks, structured_masks()), st.data(), st.floats(0, 6), st.sampled_from([0.0, 2.0, 4.0]))
+def test_an_allowed_mask_bounds_where_the_pixel_lies_but_not_how_its_clearance_is_measured(
+    safe, data, min_clear, ample
+):
+    """The divert limit's mask: the pixel lies where it is allowed, its clearance is the one against
+    the unsafe ground and the frame's outside only (the allowed mask's edge is no hazard), near the
+    best of the allowed pixels, and there is none when no allowed pixel has the minimum."""
+    allowed = data.draw(arrays(np.bool_, safe.shape, elements=st.booleans()), label="allowed")
+    truth = brute_clearance(safe)
+    choice = choose_landing_pixel(safe, min_clear, ample=ample, allowed=allowed)
+    room = np.where(allowed, truth, 0.0)
+    if room.max() < max(min_clear, 1e-9):
+        assert choice is None
+        return
+    assert choice is not None
+    assert allowed[choice.y, choice.x] and safe[choice.y, choice.x]
+    assert choice.clearance == pytest.approx(truth[choice.y, choice.x], abs=1e-9)
+    assert choice.clearance >= min_clear
+    if ample == 0:
+        assert choice.clearance >= room.max() - 1.0
+
+
+def test_a_site_at_the_allowed_masks_edge_keeps_its_room():
+    """All safe, the pixel allowed only in the left half: the choice is the left half's most open
+    pixel against the frame's edges (column 9 of 20, clearance 10), not the middle of the left half,
+    which an edge counted as a hazard would make it."""
+    safe = np.ones((21, 20), bool)
+    allowed = np.zeros_like(safe)
+    allowed[:, :10] = True
+    c = choose_landing_pixel(safe, 1.0, allowed=allowed)
+    assert (c.x, c.y) == (9, 10) and c.clearance == pytest.approx(10.0)
+    assert choose_landing_pixel(safe, 1.0, allowed=np.zeros_like(safe)) is None
+    assert choose_landing_pixel(safe, 11.0, allowed=allowed) is None  # the room, not the allowed ground
+
+
 @settings(max_examples=100, deadline=None)
 @given(st.one_of(masks, structured_masks()))
 def test_exact_clearance_matches_brute_force(safe):

@@ -5,7 +5,7 @@
 - only the autopilot's own HEARTBEAT says the vehicle is landing;
 - the reach mask is the pixels whose ground point an independent transform (cv2.perspectiveTransform)
   puts within the radius;
-- the pipeline chooses only within reach, with the limit's edge as a hazard, and nothing without a view;
+- the pipeline chooses only within reach (the limit's edge no hazard for the room) and nothing without a view;
 - the policy anchors the limit where the vehicle was when the landing began and drops it after.
 """
 
@@ -158,9 +158,11 @@ def _metres(u_m: float, v_m: float) -> np.ndarray:
     return np.array([[0.1, 0.0, u_m], [0.0, 0.1, v_m], [0.0, 0.0, 1.0]])
 
 
-def test_the_landing_pixel_lies_within_reach_with_the_limits_edge_as_a_hazard():
+def test_the_landing_pixel_lies_within_reach_with_its_room_measured_against_hazards_only():
     """All ground safe: without a limit the most open spot is the centre; with a 0.6 m limit round
-    the ground of pixel (6, 5) the pixel farthest from the limit's edge is (6, 5) itself."""
+    the ground of pixel (6, 5) the choice lies within 0.6 m of it and is, to the chamfer's pixel,
+    the in-reach pixel farthest from the frame's edge (an oracle by brute force): the limit's edge
+    is no hazard (counted as one, the choice would be (6, 5) itself, 6 px from everything)."""
     clear = np.full((SIZE, SIZE), 0.9, np.float32)
     cfg = PerceptionConfig(e1=False, e2=False, min_clearance_px=1.0, hysteresis_px=0.0)
     cfg.ample_clearance_px = 0.0
@@ -172,7 +174,13 @@ def test_the_landing_pixel_lies_within_reach_with_the_limits_edge_as_a_hazard():
     assert free.landing_px is not None and math.dist(free.landing_px, (15.5, 15.5)) <= 1.0
     reach = Reach(_metres(0.0, 0.0), (0.6, 0.5), 0.6)
     limited = choose(reach)
-    assert limited.landing_px == (6.0, 5.0)
+    ys, xs = np.mgrid[0:SIZE, 0:SIZE]
+    in_reach = (0.1 * xs - 0.6) ** 2 + (0.1 * ys - 0.5) ** 2 <= 0.6**2 + 1e-12
+    room = np.minimum.reduce([xs + 1, ys + 1, SIZE - xs, SIZE - ys])  # to the frame's outside
+    u, v = limited.landing_px
+    assert math.dist((0.1 * u, 0.1 * v), (0.6, 0.5)) <= 0.6 + 1e-9
+    assert limited.clearance_px == pytest.approx(room[round(v), round(u)])
+    assert limited.clearance_px >= room[in_reach].max() - 1.0 > 6.0
     assert limited.square_safe  # the verdict on the site is the model's, not the limit's
     far = Reach(_metres(0.0, 0.0), (40.0, 40.0), 0.6)  # nothing of this view within reach
     assert choose(far).landing_px is None
