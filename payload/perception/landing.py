@@ -151,9 +151,7 @@ def choose_landing_pixel(
     h, w = safe.shape
     if ample > 0:
         ample = min(ample, AMPLE_VIEW_SHARE * min(h, w) / 2.0)  # what the view can hold
-        choice = _nearest_ample(
-            safe, dist, max(ample, min_clearance), reference, held, min_clearance, allowed
-        )
+        choice = _nearest_ample(safe, dist, max(ample, min_clearance), reference, held, min_clearance)
         if choice is not None:
             return choice
     if previous is not None:
@@ -167,13 +165,18 @@ def choose_landing_pixel(
         c = exact_clearance(safe, x, y, float(dist[y, x]))
         if c >= min_clearance:
             return LandingChoice(x, y, c)
-    return _fallback_exact(safe, min_clearance, allowed)
+    return _fallback_exact(safe, min_clearance, dist)
 
 
 def _within(dist: np.ndarray, allowed: np.ndarray | None) -> np.ndarray:
     """A clearance map with 0 wherever the pixel may not lie (unchanged when `allowed` is None): the
-    searches below take only pixels rated > 0, and `_exact_at` only those."""
+    searches below take only pixels rated > 0 (safe, and allowed), and `_exact_at` only those."""
     return dist if allowed is None else np.where(allowed, dist, np.float32(0.0))
+
+
+def _precise_within(safe: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """The Euclidean clearance map, 0 wherever `dist` rates the pixel 0 (unsafe or not allowed)."""
+    return np.where(dist > 0, _precise_map(safe), np.float32(0.0))
 
 
 def _nearest_ample(
@@ -183,7 +186,6 @@ def _nearest_ample(
     reference: tuple[float, float] | None,
     held: tuple[float, float] | None = None,
     min_clearance: float = 0.0,
-    allowed: np.ndarray | None = None,
 ) -> LandingChoice | None:
     """The reference pixel (default: the centre) when its exact clearance is >= `ample`, else the
     `held` pixel when it has `HOLD_SHARE` of that (and the minimum), else the nearest pixel with
@@ -195,7 +197,7 @@ def _nearest_ample(
         if kept is not None and kept.clearance >= need:
             return kept
     for need in (ample * AMPLE_MARGIN, ample):
-        choice = _nearest_with(safe, dist, need, rx, ry, allowed)
+        choice = _nearest_with(safe, dist, need, rx, ry)
         if choice is not None:
             return choice
     return None
@@ -214,12 +216,7 @@ def _exact_at(safe: np.ndarray, dist: np.ndarray, pixel: tuple[float, float]) ->
 
 
 def _nearest_with(
-    safe: np.ndarray,
-    dist: np.ndarray,
-    need: float,
-    rx: float,
-    ry: float,
-    allowed: np.ndarray | None = None,
+    safe: np.ndarray, dist: np.ndarray, need: float, rx: float, ry: float
 ) -> LandingChoice | None:
     """The pixel nearest (rx, ry) whose exact clearance is >= `need`, or None.
 
@@ -236,7 +233,7 @@ def _nearest_with(
     choice = _first_with(safe, dist, xs, ys, nearest[np.argsort(d2[nearest], kind="stable")], need)
     if choice is not None or k == d2.size:  # found, or every candidate was checked exactly
         return choice
-    precise = _within(_precise_map(safe), allowed)
+    precise = _precise_within(safe, dist)
     ys, xs = np.nonzero(precise >= max(need - 1e-3, 1e-3))  # float32 vs exact: rechecked
     order = np.argsort((xs - rx) ** 2 + (ys - ry) ** 2, kind="stable")
     return _first_with(safe, precise, xs, ys, order, need)
@@ -256,10 +253,11 @@ def _first_with(
 
 
 def _fallback_exact(
-    safe: np.ndarray, min_clearance: float, allowed: np.ndarray | None = None
+    safe: np.ndarray, min_clearance: float, dist: np.ndarray | None = None
 ) -> LandingChoice | None:
-    """Rare path: the chamfer estimate overrated every top candidate; use the exact transform."""
-    dist = _within(_precise_map(safe), allowed)
+    """Rare path: the chamfer estimate `dist` overrated every top candidate; use the exact transform
+    (on the pixels `dist` rates > 0; every safe pixel when not given)."""
+    dist = _precise_map(safe) if dist is None else _precise_within(safe, dist)
     best = float(dist.max())
     if best < min_clearance or best <= 0:
         return None
