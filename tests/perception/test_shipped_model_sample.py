@@ -14,13 +14,14 @@ import json
 
 import pytest
 
-# Measured with the river-trained real-imagery model (issue 9, round 4, sha256 45cf6807...) at its
+# Measured with the round 20 real-imagery model (issue 9, fourth version, sha256 6a26d645...) at its
 # metadata's θs 0.7, chosen on the real validation set for no unsafe site called safe with any
-# post-processing: 94 of 100 frames agree, 37 of the 43 truly safe frames judged safe, 0 unsafe
-# frames judged safe (at θs 0.5: 96 / 40 / 1; 0.6: 95 / 38 / 0; 0.8: 92 / 35 / 0). The previous
-# model (ad268b39...) gave 87 / 30 / 0 at θs 0.7. The bounds sit just under the measured values.
+# post-processing: 92 of 100 frames agree, 35 of the 43 truly safe frames judged safe, 0 unsafe
+# frames judged safe (at θs 0.5: 66 / 42 / 33; 0.6: 94 / 37 / 0). The third version (45cf6807...)
+# gave 94 / 37 / 0 at θs 0.7, the second (ad268b39...) 87 / 30 / 0. The bounds sit just under the
+# measured values.
 MIN_AGREEMENT = 0.9  # fraction of frames whose square verdict equals the truth
-MIN_SAFE_FRAMES = 33  # truly safe frames judged safe: the sample must show landable ground (measured 37)
+MIN_SAFE_FRAMES = 33  # truly safe frames judged safe: the sample must show landable ground (measured 35)
 MAX_FALSE_SAFE = 0  # frames judged safe whose square is truly unsafe (measured: 0)
 
 
