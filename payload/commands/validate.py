@@ -29,6 +29,7 @@ from payload.commands.common import (
 from payload.errors import InputError, PayloadError
 from payload.model.backend import InferenceResult
 from payload.perception.pipeline import Perception
+from payload.perception.preprocess import gamma_table
 from payload.perception.runner import FrameItem, run_video
 from payload.perception.validation import (
     COMBOS,
@@ -81,17 +82,11 @@ class _Exposed:
 
     def __init__(self, reader: VideoReader, gamma: float) -> None:
         self.reader, self.info = reader, reader.info
-        self.lut = exposure_lut(gamma)
+        self.lut = gamma_table(gamma)
 
     def frames(self) -> Any:
         for index, ts, frame in self.reader.frames():
             yield index, ts, self.lut[frame]
-
-
-def exposure_lut(gamma: float) -> np.ndarray:
-    """uint8 -> uint8 table of 255 * (v / 255) ** gamma, rounded: 0 and 255 stay fixed."""
-    v = np.arange(256, dtype=np.float64) / 255.0
-    return np.round(255.0 * v**gamma).astype(np.uint8)
 
 
 def validate_video(

@@ -19,6 +19,7 @@ log = logging.getLogger(__name__)
 
 
 CHANNELS = (1, 3)  # input channels a model may have: grey or RGB
+NORMALIZATIONS = ("none", "median-gamma")  # per-frame input normalizations (perception.preprocess)
 
 
 @dataclass(frozen=True)
@@ -27,6 +28,8 @@ class ModelMetadata:
 
     normalization: the float the network was trained on is `pixel * input_scale + input_offset`
     for an 8-bit pixel (0..255) of each input channel. channels: 1 (grey) or 3 (RGB, in that order).
+    input_normalization: a per-frame brightness normalization applied to the model-size image
+    before that mapping ("none", or "median-gamma": `perception.preprocess.normalize_image`).
     classes: names in output-channel order; a 1-channel
     logistic head has one name, the class its output is the probability of.
     """
@@ -43,6 +46,7 @@ class ModelMetadata:
     theta_danger: float = 0.5
     e1_kernel: int = 15
     e2_history: int = 5
+    input_normalization: str = "none"
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -90,6 +94,11 @@ def load_metadata(model_path: str | Path) -> ModelMetadata:
         raise ModelError(
             f"model metadata {path}: channels {meta.channels!r} must be 1 (grey) or 3 (RGB); "
             "fix the JSON or re-export it with `python -m tools.model convert`"
+        )
+    if meta.input_normalization not in NORMALIZATIONS:
+        raise ModelError(
+            f"model metadata {path}: input_normalization {meta.input_normalization!r} must be one of "
+            f"{', '.join(NORMALIZATIONS)}; fix the JSON or re-export it with `python -m tools.model convert`"
         )
     if meta.safe_class not in meta.classes:
         raise ModelError(

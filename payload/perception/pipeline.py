@@ -240,6 +240,7 @@ class Perception:
             shape = getattr(frame, "shape", type(frame).__name__)
             raise InputError(f"frame must be an HxW or HxWxC image array, got {shape}")
         image = preprocess.crop_resize(frame, self.geometry(frame.shape), self.meta.channels)
+        image = preprocess.normalize_image(image, self.meta.input_normalization)
         out = preprocess.apply_lut(image, self.lut).reshape(self.input_spec.shape)
         self.last_preprocess_ms = (time.perf_counter() - t0) * 1e3
         return out

@@ -17,6 +17,13 @@ aspect ratio is kept. Both OpenCV steps use the pixel-centre convention
 `src = (dst + 0.5) * factor - 0.5`, and such maps compose, so the whole chain is the single affine
 map implemented by `CropGeometry.to_source` / `to_model`.
 
+Brightness normalization (metadata `input_normalization`, "none" by default): "median-gamma"
+raises the model-size image to the power G per frame, chosen so that its median pixel lands at
+mid-grey (`median_gamma`), as the model was trained (`tools.model train --normalize`). A camera's
+exposure or gamma then moves the model's input little: a global gamma of the frame is undone
+exactly (up to rounding), so what is left to the network is the ground's texture and its
+brightness relative to the rest of the view, not its absolute brightness.
+
 Quantization: the network was trained on `pixel * input_scale + input_offset` (model metadata);
 the input tensor stores `real / scale + zero_point` (its TensorSpec). Both are folded into one
 256-entry lookup table, built once per model (`input_lut`).
@@ -31,7 +38,7 @@ import numpy as np
 
 from payload.errors import InputError, ModelError
 from payload.model.backend import TensorSpec
-from payload.model.metadata import CHANNELS, ModelMetadata
+from payload.model.metadata import CHANNELS, NORMALIZATIONS, ModelMetadata
 
 
 @dataclass(frozen=True)
@@ -183,6 +190,43 @@ def check_input_spec(spec: TensorSpec, channels: int = 1) -> tuple[int, int]:
         )
     kind = "grayscale" if channels == 1 else "RGB"
     raise ModelError(f"model input {spec.name!r} shape {shape}: expected [1, H, W, {channels}] {kind}")
+
+
+NORMALIZE_TARGET = 0.5  # median-gamma: the median pixel is mapped to this fraction of full scale
+NORMALIZE_GAMMA_RANGE = (0.25, 4.0)  # G is clamped: a near-black or near-white view is not stretched
+
+
+def median_level(image: np.ndarray) -> int:
+    """The (lower) median of a uint8 image's values, all channels together."""
+    counts = np.bincount(np.ravel(image), minlength=256)
+    return int(np.searchsorted(np.cumsum(counts), (image.size + 1) // 2))
+
+
+def median_gamma(median: float) -> float:
+    """The exponent G with (median / 255) ** G == NORMALIZE_TARGET, clamped to NORMALIZE_GAMMA_RANGE."""
+    lo, hi = NORMALIZE_GAMMA_RANGE
+    m = float(median) / 255.0
+    if m <= 0.0:
+        return lo
+    if m >= 1.0:
+        return hi
+    return float(np.clip(np.log(NORMALIZE_TARGET) / np.log(m), lo, hi))
+
+
+def gamma_table(gamma: float) -> np.ndarray:
+    """uint8 -> uint8 table of 255 * (v / 255) ** gamma, rounded (0 and 255 stay fixed)."""
+    v = np.arange(256, dtype=np.float64) / 255.0
+    return np.round(255.0 * v**gamma).astype(np.uint8)
+
+
+def normalize_image(image: np.ndarray, kind: str) -> np.ndarray:
+    """A model-size uint8 image brightness-normalized as the model was trained (`kind`: the metadata's
+    `input_normalization`); "none" returns it unchanged."""
+    if kind == "none":
+        return image
+    if kind != "median-gamma":
+        raise ModelError(f"input_normalization {kind!r}: expected one of {', '.join(NORMALIZATIONS)}")
+    return cv2.LUT(image, gamma_table(median_gamma(median_level(image))))
 
 
 def input_lut(meta: ModelMetadata, spec: TensorSpec) -> np.ndarray:

@@ -13,6 +13,7 @@ from payload import cli
 from payload.commands import validate
 from payload.errors import InputError
 from payload.model.metadata import ModelMetadata
+from payload.perception.preprocess import gamma_table
 from payload.perception.validation import (
     COMBOS,
     SWEEP,
@@ -260,13 +261,13 @@ def test_paper_table_puts_model_metrics_beside_v1_v2():
     assert "E1+E2" in text.splitlines()[-1]
 
 
-def test_exposure_lut_is_monotone_fixes_the_ends_and_gamma_one_is_the_identity():
-    assert np.array_equal(validate.exposure_lut(1.0), np.arange(256, dtype=np.uint8))
+def test_gamma_table_is_monotone_fixes_the_ends_and_gamma_one_is_the_identity():
+    assert np.array_equal(gamma_table(1.0), np.arange(256, dtype=np.uint8))
     for g in (0.3, 0.7, 1.4, 4.0):
-        lut = validate.exposure_lut(g).astype(int)
+        lut = gamma_table(g).astype(int)
         assert lut[0] == 0 and lut[255] == 255 and np.all(np.diff(lut) >= 0)
         assert (lut[128] > 128) == (g < 1)  # < 1 brightens, > 1 darkens
-    assert validate.exposure_lut(2.0)[128] == round(255 * (128 / 255) ** 2)
+    assert gamma_table(2.0)[128] == round(255 * (128 / 255) ** 2)
 
 
 def test_exposure_changes_what_the_pipeline_sees(tmp_path, make_video, fake_model, capsys):

@@ -325,3 +325,27 @@ def test_training_with_a_default_weight_runs_and_records_it(tmp_path):
     assert train.main(_train_args(data, out, epochs=1, extra=["--default-weight", "0.2"])) == 0
     record = json.loads((out / "best.train.json").read_text())
     assert record["training"]["default_weight"] == 0.2
+
+
+def test_training_normalization_is_the_runtimes_and_follows_the_augmentation():
+    """Without augmentation the training's normalized input is the runtime's (`normalize_image`) to
+    within one level on real rounding ties; with it, the whole image's median, passed through the
+    same monotone steps, still lands at mid-grey (what the runtime would see of that view)."""
+    from payload.perception import preprocess as pp
+    from tools.model.train import TrainConfig, median_level_tf, normalize_median_gamma, photometric_normalized
+
+    rng = np.random.default_rng(4)
+    img = np.clip(rng.normal(110, 30, (64, 64)), 0, 255).astype(np.uint8)
+    level = median_level_tf(tf, tf.constant(img[..., None]))
+    assert round(float(level) * 255) == pp.median_level(img)
+    x = tf.constant(img[..., None].astype(np.float32) / 255)
+    out = normalize_median_gamma(tf, x, level, pp.NORMALIZE_TARGET, pp.NORMALIZE_GAMMA_RANGE).numpy()
+    ref = pp.normalize_image(img, "median-gamma").astype(int)
+    diff = np.abs(np.round(out[..., 0] * 255).astype(int) - ref)
+    assert diff.max() <= 1 and (diff > 0).mean() < 0.05
+    cfg = TrainConfig(brightness=0.1, gamma=(0.7, 1.4))  # mild: no view clipped to black or white
+    for seed in range(10):
+        tf.random.set_seed(seed)
+        y = photometric_normalized(tf, x, level, cfg).numpy()
+        assert abs(np.sort(y.ravel())[(y.size - 1) // 2] - 0.5) <= 1.5 / 255
+        assert y.min() >= 0.0 and y.max() <= 1.0

@@ -16,6 +16,7 @@ from pathlib import Path
 from payload.errors import PayloadError
 from payload.model.backends import open_backend
 from payload.model.metadata import load_metadata
+from payload.perception.preprocess import normalize_image
 from tools.model import samples as ds
 
 
@@ -34,6 +35,7 @@ def split_accuracy(
     hits = total = safe_hit = safe_all = unsafe_hit = unsafe_all = 0
     for s in samples:
         img, truth = ds.read_image(s.image, meta.channels), ds.read_mask(s.mask) > 0.5
+        img = normalize_image(img, meta.input_normalization)  # as the runtime's preprocessing
         out = runner.infer(img.reshape(*img.shape[:2], -1)).probabilities
         pred = (out[..., safe_i] >= ts) & (out[..., danger_i] < td)
         hits += int((pred == truth).sum())

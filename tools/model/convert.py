@@ -62,11 +62,16 @@ def _names(dirs: Path | list[Path]) -> str:
 
 
 def load_images(
-    chosen: list[ds.Sample], height: int, width: int, channels: int = 1
+    chosen: list[ds.Sample], height: int, width: int, channels: int = 1, normalization: str = "none"
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """uint8 images (gray [H, W] or RGB [H, W, 3], as `channels` says) and bool masks of `chosen`,
-    fitted to height x width."""
-    images = [ds.fit_to(ds.read_image(s.image, channels), height, width) for s in chosen]
+    fitted to height x width and brightness-normalized as the runtime will (`normalization`)."""
+    from payload.perception.preprocess import normalize_image
+
+    images = [
+        normalize_image(ds.fit_to(ds.read_image(s.image, channels), height, width), normalization)
+        for s in chosen
+    ]
     masks = [ds.fit_to(ds.read_mask(s.mask), height, width, nearest=True) for s in chosen]
     return images, masks
 
@@ -100,6 +105,7 @@ def convert(
     training: dict[str, Any] = json.loads(side.read_text()) if side.is_file() else {}
     norm = training.get("normalization", {"input_scale": INPUT_SCALE, "input_offset": INPUT_OFFSET})
     scale, offset = float(norm["input_scale"]), float(norm["input_offset"])
+    per_frame = str(norm.get("per_frame", "none"))  # the training's per-frame normalization
 
     all_samples = ds.load_samples(data_dir)
     if calibration_quantile is None:  # plain min/max over the representative split
@@ -110,7 +116,7 @@ def convert(
         pool = ds.split(all_samples, "representative") + ds.split(all_samples, "train")
     rep = ds.spread(pool, representative_count)
     channels = int(model.inputs[0].shape[-1])
-    rep_images, _ = load_images(rep, height, width, channels)
+    rep_images, _ = load_images(rep, height, width, channels, per_frame)
     factors: dict[str, float] = {}
     if equalize:
         from tools.model.equalize import equalize_concat_ranges
@@ -167,6 +173,7 @@ def convert(
         theta_danger=theta_danger,
         e1_kernel=PAPER_E1_KERNEL,
         e2_history=PAPER_E2_HISTORY,
+        input_normalization=per_frame,
         extra=extra,
     )
     write_model(out_path, flatbuffer, meta)
@@ -174,7 +181,7 @@ def convert(
     test = [s for s in all_samples if s.split == "test"]
     checks: dict[str, Any] = {}
     if exact_images > 0:
-        ex_images, _ = load_images(ds.spread(test or rep, exact_images), height, width, channels)
+        ex_images, _ = load_images(ds.spread(test or rep, exact_images), height, width, channels, per_frame)
         try:
             exact = verify.emulator_vs_reference(out_path, ex_images)
             checks["emulator_vs_builtin_ref"] = {**exact.__dict__, "exact": exact.exact}
@@ -182,7 +189,7 @@ def convert(
             checks["emulator_vs_builtin_ref"] = {"exact": False, "error": f"{type(exc).__name__}: {exc}"}
     if test:
         chosen = ds.spread(test, agreement_images)
-        images, masks = load_images(chosen, height, width, channels)
+        images, masks = load_images(chosen, height, width, channels, per_frame)
         safe_index = classes.index("safe")
         agree = verify.agreement(
             out_path,

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from payload.model.metadata import NORMALIZATIONS
 from tools.model import samples as ds
 from tools.model.build import spec_from_args
 from tools.model.meta import INPUT_OFFSET, INPUT_SCALE, command_line, tool_versions
@@ -54,6 +55,7 @@ class TrainConfig:
     brightness: float = 0.15  # random additive brightness, +- this (on pixel / 255)
     gamma: tuple[float, float] | None = None  # random gamma, log-uniform in [lo, hi]; None: off
     default_weight: float = 1.0  # loss weight of mask pixels 1..127 (unsafe by a label file's default)
+    normalize: str = "none"  # per-frame input normalization, as the runtime will apply it
 
 
 def photometric(tf: Any, x: Any, cfg: TrainConfig) -> Any:
@@ -67,6 +69,49 @@ def photometric(tf: Any, x: Any, cfg: TrainConfig) -> Any:
         x = tf.image.random_brightness(x, cfg.brightness)
     x = tf.image.random_contrast(x, 0.7, 1.3)
     return tf.clip_by_value(x, 0.0, 1.0)
+
+
+def photometric_normalized(tf: Any, x: Any, level: Any, cfg: TrainConfig) -> Any:
+    """`photometric` followed by the runtime's per-frame normalization (`--normalize median-gamma`).
+
+    `level` is the median of the whole image the crop was cut from (in [0, 1]), as the runtime
+    measures it on the whole model input. Every augmentation step is a monotone pixel map, and a
+    median commutes with monotone maps, so passing `level` through the same steps gives the median
+    of the whole augmented image exactly; the crop is then normalized with the exponent the
+    runtime would choose for that view (`payload.perception.preprocess.median_gamma`) and rounded
+    to 8 bits, as the runtime's table does.
+    """
+    from payload.perception.preprocess import NORMALIZE_GAMMA_RANGE, NORMALIZE_TARGET
+
+    if cfg.gamma is not None:
+        lo, hi = (float(v) for v in cfg.gamma)
+        g = tf.exp(tf.random.uniform([], tf.math.log(lo), tf.math.log(hi)))
+        x, level = tf.pow(tf.clip_by_value(x, 0.0, 1.0), g), tf.pow(tf.clip_by_value(level, 0.0, 1.0), g)
+    if cfg.brightness > 0:
+        delta = tf.random.uniform([], -cfg.brightness, cfg.brightness)
+        x, level = x + delta, level + delta
+    factor = tf.random.uniform([], 0.7, 1.3)
+    mean = tf.reduce_mean(x)
+    x, level = (x - mean) * factor + mean, (level - mean) * factor + mean
+    x, level = tf.clip_by_value(x, 0.0, 1.0), tf.clip_by_value(level, 0.0, 1.0)
+    return normalize_median_gamma(tf, x, level, NORMALIZE_TARGET, NORMALIZE_GAMMA_RANGE)
+
+
+def normalize_median_gamma(tf: Any, x: Any, level: Any, target: float, bounds: tuple[float, float]) -> Any:
+    """x ** G rounded to 8 bits, G = log(target) / log(level) clamped to `bounds` (the runtime's rule)."""
+    lo, hi = bounds
+    safe = tf.clip_by_value(level, 1e-6, 1.0 - 1e-6)
+    g = tf.math.log(tf.constant(target, tf.float32)) / tf.math.log(safe)
+    g = tf.where(level <= 0.0, lo, tf.where(level >= 1.0, hi, tf.clip_by_value(g, lo, hi)))
+    return tf.round(255.0 * tf.pow(tf.clip_by_value(x, 0.0, 1.0), g)) / 255.0
+
+
+def median_level_tf(tf: Any, img: Any) -> Any:
+    """The lower median of a uint8 image's values over 255 (`preprocess.median_level`, in tf)."""
+    counts = tf.math.bincount(tf.cast(tf.reshape(img, [-1]), tf.int32), minlength=256, maxlength=256)
+    half = (tf.size(img) + 1) // 2
+    level = tf.argmax(tf.cast(tf.cumsum(counts) >= half, tf.int32), output_type=tf.int32)
+    return tf.cast(level, tf.float32) / 255.0
 
 
 def pixel_weights(tf: Any, mask: Any, default_weight: float) -> Any:
@@ -96,8 +141,11 @@ def make_datasets(
     crop = cfg.crop
     c = channels  # gray 1 or RGB 3 (`ds.image_channels`; PNG decoding gives RGB order)
 
-    def load(img_path: Any, mask_path: Any) -> tuple[Any, Any]:
-        return _decode(tf, img_path, c), _decode(tf, mask_path)
+    normalized = cfg.normalize != "none"
+
+    def load(img_path: Any, mask_path: Any) -> tuple[Any, ...]:
+        img = _decode(tf, img_path, c)
+        return img, _decode(tf, mask_path), median_level_tf(tf, img)  # the whole image's median
 
     weighted = cfg.default_weight != 1.0
 
@@ -109,7 +157,7 @@ def make_datasets(
             return x, y
         return x, y, pixel_weights(tf, mask, cfg.default_weight)
 
-    def augment(img: Any, mask: Any) -> tuple[Any, Any]:
+    def augment(img: Any, mask: Any, level: Any) -> tuple[Any, ...]:
         both = tf.concat([img, mask], axis=-1)
         both = tf.image.random_crop(both, [crop, crop, c + 1])
         both = tf.image.random_flip_left_right(both)
@@ -117,9 +165,11 @@ def make_datasets(
         both = tf.image.rot90(both, k=tf.random.uniform([], 0, 4, dtype=tf.int32))
         img, mask = both[..., :c], both[..., c:]
         x, *rest = to_xy(img, mask)
+        if normalized:
+            return (photometric_normalized(tf, x, level, cfg), *rest)
         return (photometric(tf, x, cfg), *rest)
 
-    def tiles(img: Any, mask: Any) -> Any:
+    def tiles(img: Any, mask: Any, level: Any) -> Any:
         # The central n*crop square cut into n x n crop-sized tiles: the test split is scored on
         # (nearly) whole images at the training input size.
         both = tf.concat([img, mask], axis=-1)
@@ -128,10 +178,13 @@ def make_datasets(
         both = tf.image.resize_with_crop_or_pad(both, n * crop, n * crop)
         both = tf.reshape(both, [n, crop, n, crop, c + 1])
         both = tf.reshape(tf.transpose(both, [0, 2, 1, 3, 4]), [n * n, crop, crop, c + 1])
-        return tf.data.Dataset.from_tensor_slices(both)
+        return tf.data.Dataset.from_tensor_slices((both, tf.fill([n * n], level)))
 
-    def split_xy(both: Any) -> tuple[Any, Any]:
-        return to_xy(both[..., :c], both[..., c:])
+    def split_xy(both: Any, level: Any) -> tuple[Any, ...]:
+        x, *rest = to_xy(both[..., :c], both[..., c:])
+        if normalized:  # as the runtime: the whole image's median, no augmentation
+            x = normalize_median_gamma(tf, x, level, *_normalize_rule())
+        return (x, *rest)
 
     def paths(chosen: list[ds.Sample]) -> Any:
         return tf.data.Dataset.from_tensor_slices(
@@ -163,6 +216,12 @@ def make_datasets(
         "safe_fraction_train": _safe_fraction(train[:200]),
     }
     return train_ds, test_ds, summary
+
+
+def _normalize_rule() -> tuple[float, tuple[float, float]]:
+    from payload.perception.preprocess import NORMALIZE_GAMMA_RANGE, NORMALIZE_TARGET
+
+    return NORMALIZE_TARGET, NORMALIZE_GAMMA_RANGE
 
 
 def _safe_fraction(chosen: list[ds.Sample]) -> float:
@@ -355,6 +414,7 @@ def train(spec: UNetSpec, cfg: TrainConfig, data: list[Path], out: Path, command
             "input_scale": INPUT_SCALE,
             "input_offset": INPUT_OFFSET,
             "note": "pixel/255 once (the author's code divided by 255 twice)",
+            "per_frame": cfg.normalize,
         },
         "training": {
             **asdict(cfg),
@@ -371,6 +431,7 @@ def train(spec: UNetSpec, cfg: TrainConfig, data: list[Path], out: Path, command
                 *([f"gamma {cfg.gamma[0]:g}-{cfg.gamma[1]:g}"] if cfg.gamma else []),
                 f"brightness {cfg.brightness:g}",
                 "contrast 0.7-1.3",
+                *([f"then normalized per frame: {cfg.normalize}"] if cfg.normalize != "none" else []),
             ],
             "wall_minutes": round((time.monotonic() - t0) / 60, 1),
             "stopped_for_time": bool(best.get("stopped_for_time")),
@@ -435,6 +496,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="loss weight of pixels unsafe only by a label file's default (masks from tools.dataset "
         "ortho --mark-default); 1 = as any unsafe pixel",
     )
+    p.add_argument(
+        "--normalize",
+        choices=NORMALIZATIONS,
+        default=d.normalize,
+        help="per-frame brightness normalization, after the augmentation, as the runtime applies it "
+        "(recorded for the converted model's metadata; default: none)",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -464,6 +532,7 @@ def main(args: argparse.Namespace) -> int:
         args.brightness,
         gamma,
         args.default_weight,
+        args.normalize,
     )
     try:
         record = train(spec, cfg, args.data, args.out, command_line("python -m tools.model train", args.argv))
