@@ -52,6 +52,7 @@ class PerceptionConfig:
     ample_clearance_m: float = 3.0  # > 0: the same in metres, used whenever the height is known
     hold_target_s: float = 2.0  # keep a sent target's ground point while roomy, this long (0: off)
     max_divert_m: float = 0.0  # > 0: in a landing mode, no target farther than this from where it began
+    commit_height_m: float = 0.0  # > 0: at or below this height, keep the held site or send nothing
 
 
 @dataclass
@@ -267,6 +268,9 @@ def check_threshold(value: float, what: str, hint: str = "") -> float:
     return float(value)
 
 
+OFF_AT_ZERO = ("ample_clearance_px", "ample_clearance_m", "hold_target_s", "max_divert_m", "commit_height_m")
+
+
 def validate_perception(p: PerceptionConfig) -> None:
     """Range checks of the [perception] section (also used where a section is built in code)."""
     for name in ("theta_safe", "theta_danger"):
@@ -283,7 +287,7 @@ def validate_perception(p: PerceptionConfig) -> None:
         raise ConfigError(f"config key perception.e2_history: {p.e2_history} must be >= 1 (0: model default)")
     if p.square <= 0:
         raise ConfigError(f"config key perception.square: {p.square} must be > 0")
-    for name in ("ample_clearance_px", "ample_clearance_m", "hold_target_s", "max_divert_m"):
+    for name in OFF_AT_ZERO:
         v = getattr(p, name)
         if not v >= 0:  # also NaN
             raise ConfigError(f"config key perception.{name}: {v} must be >= 0 (0: off)")

@@ -26,6 +26,11 @@ still >= the minimum and >= best - hysteresis, keep it (the target does not jump
 sites); else take, among pixels within `TIE_PX` of `best`, the one nearest the image centre. None
 when no pixel has the minimum clearance (nothing safe is never a target).
 
+Committed (`commit`, the service's commit height): the held pixel or nothing. Low over the ground a
+view is a few metres wide and re-choosing in it walks the vehicle after a site that moves with
+each view (docs/sim.md, round 17: a 15 m walk at 3 m); the site chosen higher up, with a wider view,
+is kept while it is still seen safe with the minimum clearance, and nothing else is offered.
+
 An `allowed` mask (the service's divert limit) bounds where the pixel may lie; the clearance is
 still measured against the unsafe ground and the frame's outside only. The limit's edge is no
 hazard: counted as one, it trimmed the room of every site near it, so that low over the ground,
@@ -139,15 +144,21 @@ def choose_landing_pixel(
     reference: tuple[float, float] | None = None,
     held: tuple[float, float] | None = None,
     allowed: np.ndarray | None = None,
+    commit: bool = False,
 ) -> LandingChoice | None:
     """The landing pixel of a boolean safe mask (see module doc), or None. Lengths in mask pixels;
-    `allowed` (boolean, the mask's shape): where the pixel may lie (None: anywhere)."""
+    `allowed` (boolean, the mask's shape): where the pixel may lie (None: anywhere). `commit`: the
+    `held` pixel is the only candidate, kept while it has the minimum clearance, else None (low over
+    the ground the service does not choose a new site: see `perception.commit_height_m`)."""
     if not safe.any():
         return None
     dist = _within(clearance_map(safe), allowed)
     best = float(dist.max())
     if best <= 0:  # nothing safe where the pixel may lie
         return None
+    if commit:
+        kept = _exact_at(safe, dist, held) if held is not None else None
+        return kept if kept is not None and kept.clearance >= min_clearance else None
     h, w = safe.shape
     if ample > 0:
         ample = min(ample, AMPLE_VIEW_SHARE * min(h, w) / 2.0)  # what the view can hold

@@ -259,6 +259,7 @@ class Perception:
         reach: Reach | None = None,
         preprocess_ms: float | None = None,
         frame: np.ndarray | None = None,
+        commit: bool = False,
     ) -> FrameDecision:
         """Everything after inference for one frame (see the module doc). Advances the temporal state.
 
@@ -271,7 +272,8 @@ class Perception:
         the ground (see `e2`).
         `reach`: the divert limit (the service's, in a landing mode): only ground within its radius
         of its anchor may be chosen (its clearance still measured against the unsafe ground only:
-        the limit's edge is no hazard); with no view of the ground in it, no pixel may be chosen."""
+        the limit's edge is no hazard); with no view of the ground in it, no pixel may be chosen.
+        `commit`: the `held_px` pixel or nothing (`landing.choose_landing_pixel`'s commit)."""
         timings: dict[str, float] = {
             "preprocess": self.last_preprocess_ms if preprocess_ms is None else preprocess_ms
         }
@@ -307,6 +309,7 @@ class Perception:
             _to_model(geo, reference_px),
             held,
             allowed=None if reach is None else _reachable(reach, geo, unsafe.shape),
+            commit=commit,
         )
         landing_px = clearance = None
         if choice is not None:

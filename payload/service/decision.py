@@ -13,6 +13,12 @@ With `perception.e2_register` (opt-in), the same pose and height give each frame
 ground (`targeting.ground_homography`), which registers the E2 window: an unsafe spot seen in the
 last frames stays where it lies on the ground instead of where it lay in the image.
 
+With `perception.commit_height_m` (opt-in), at or below that height (known, fresh) the site is
+committed: the held ground point is the only target, kept while its pixel is seen safe with the
+minimum clearance and whatever its age; when it is not, nothing is sent (the autopilot, below its
+own lowest tracking height, PLND_ALT_MIN / PLD_FAPPR_ALT, then lands where it is) instead of choosing
+a new site in a view a few metres wide. Set it at or below that autopilot height.
+
 With `perception.max_divert_m` (opt-in), a landing stays near where it began: from the first frame
 after the autopilot's HEARTBEAT says it is landing (ArduCopter LAND, PX4 AUTO.LAND / AUTO.PRECLAND),
 only ground within that radius of the vehicle's position then may be chosen; without a view of the
@@ -87,12 +93,14 @@ class DecisionPolicy:
         anchor = self._landing_anchor(now_ns)
         register = pc.e2 and pc.e2_register
         pose = None  # the camera's pose at the exposure, for the held target, E2 and the divert limit
-        if pc.hold_target_s > 0 or register or anchor is not None:
+        committing = pc.commit_height_m > 0 and height is not None and height <= pc.commit_height_m
+        if pc.hold_target_s > 0 or register or anchor is not None or committing:
             pose = targeting.camera_pose(self.cfg.camera, self.telemetry, frame.t_ns, self.cfg.limits)
         view = None
         if pose is not None and (register or anchor is not None):
             view = targeting.ground_homography(intr, pose, height)
         reach = None if anchor is None else Reach(view, anchor, pc.max_divert_m)
+        committed = committing and self._held is not None and pose is not None
         decision = perception.decide(
             result,
             frame.t_ns / 1e9,
@@ -100,10 +108,11 @@ class DecisionPolicy:
             min_clear,
             ample_clearance_px=ample,
             reference_px=nadir_pixel(intr, self.cfg.camera, self.telemetry, frame.t_ns, self.cfg.limits),
-            held_px=self._held_pixel(intr, frame.t_ns, pose),
+            held_px=self._held_pixel(intr, frame.t_ns, pose, any_age=committed),
             ground_view=view if register else None,
             reach=reach,
             frame=frame.image,
+            commit=committed,
         )
         self.square_safe = bool(decision.square_safe)
         self.gate_reason = decision.gate_reason
@@ -114,6 +123,8 @@ class DecisionPolicy:
             reason = f"frame rejected: {decision.gate_reason}"
         elif reach is not None and view is None:
             reason = "divert limit set but no view of the ground (pose or height unknown)"
+        elif decision.landing_px is None and committed:
+            reason = "the committed site is not seen safe (below the commit height)"
         elif decision.landing_px is None:
             reason = "no pixel is safe enough" + ("" if reach is None else " within the divert limit")
         elif not perception.history_full:
@@ -132,9 +143,11 @@ class DecisionPolicy:
                 self.cfg.limits,
             )
         if target is None:
-            self._no_target(reason, decision.landing_px is None and not decision.gate_reason)
+            no_pixel = decision.landing_px is None and not decision.gate_reason and not committed
+            self._no_target(reason, no_pixel)
             return None
-        self._hold(decision.landing_px, intr, frame.t_ns, height, pose)
+        if not committed:  # a committed point stays the one chosen higher up (no drift by re-projection)
+            self._hold(decision.landing_px, intr, frame.t_ns, height, pose)
         self.no_target_reason = ""
         self.announcer.update("site", "ok", mm.SEVERITY["info"], "landing site found")
         return Outgoing(frame.index, frame.t_ns, target)
@@ -157,14 +170,17 @@ class DecisionPolicy:
                 )
         return self._anchor
 
-    def _held_pixel(self, intr: Any, t_ns: int, pose: Any) -> tuple[float, float] | None:
+    def _held_pixel(
+        self, intr: Any, t_ns: int, pose: Any, any_age: bool = False
+    ) -> tuple[float, float] | None:
         """Where the held ground point lies in the frame captured at `t_ns` from `pose` (None: none
-        held, too old, or the pose then is unknown)."""
-        max_age_ns = self.cfg.perception.hold_target_s * 1e9
-        if max_age_ns <= 0 or self._held is None or pose is None:  # off, nothing held, or no pose
+        held, too old unless `any_age` (committed), or the pose then is unknown)."""
+        if self._held is None or pose is None:
             return None
-        if not 0 <= t_ns - self._held_ns <= max_age_ns:
-            return None
+        if not any_age:
+            max_age_ns = self.cfg.perception.hold_target_s * 1e9
+            if max_age_ns <= 0 or not 0 <= t_ns - self._held_ns <= max_age_ns:  # off, or too old
+                return None
         return targeting.pixel_of_ground_point(self._held, intr, pose)
 
     def _hold(

@@ -517,6 +517,21 @@ def test_a_held_pixel_that_lost_its_room_or_left_the_view_gives_way_to_the_usual
         assert choose_landing_pixel(safe, 2.0, ample=6.0, reference=(33.0, 20.0), held=held) == usual
 
 
+def test_committed_the_held_pixel_is_kept_on_the_minimum_room_or_nothing_is_offered():
+    """Commit: the held pixel wins even over a vehicle already above ample ground, and with only the
+    minimum room; with less, or out of the view, or none held, the answer is None, never a new site."""
+    safe = np.ones((41, 81), bool)
+    safe[:, :30] = False  # a pixel at x has room x - 29
+    ref = (60.0, 20.0)  # the vehicle is over ample ground
+    c = choose_landing_pixel(safe, 2.0, ample=6.0, reference=ref, held=(32.0, 20.0), commit=True)
+    assert (c.x, c.y, c.clearance) == (32, 20, 3.0)
+    for held in ((30.0, 20.0), (10.0, 20.0), (200.0, 20.0), (math.nan, 20.0), None):
+        assert choose_landing_pixel(safe, 2.0, ample=6.0, reference=ref, held=held, commit=True) is None
+    allowed = np.zeros_like(safe)
+    allowed[:, 50:] = True  # the divert limit still bounds it
+    assert choose_landing_pixel(safe, 2.0, held=(32.0, 20.0), allowed=allowed, commit=True) is None
+
+
 def _noisy_walk(ground: np.ndarray, view: int, steps: int, hold: bool, seed: int) -> int:
     """A camera over a ground map, seen by a model that errs (each view also calls a few random
     blobs unsafe), moving half-way to its target each frame; with `hold`, the target's ground point

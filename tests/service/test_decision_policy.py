@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from payload.config import CameraConfig, Config, PerceptionConfig
+from payload.config import CameraConfig, Config, PerceptionConfig, load_config
+from payload.errors import ConfigError
 from payload.mavlink import messages as mm
 from payload.mavlink.announce import Announcer
 from payload.mavlink.telemetry import Telemetry
@@ -54,6 +55,7 @@ class StandInPerception:
         ground_view=None,
         reach=None,
         frame=None,
+        commit=False,
     ):
         self.calls.append(
             dict(
@@ -67,6 +69,7 @@ class StandInPerception:
                 view=ground_view,
                 reach=reach,
                 frame=frame,
+                commit=commit,
             )
         )
         return self.decision
@@ -415,6 +418,63 @@ def test_nothing_is_held_without_a_local_position_or_when_no_target_went_out():
     perc.decision = decision()
     p.decide(frame(), None, perc, T)
     assert perc.calls[1]["held"] is None
+
+
+# --- below the commit height the held site is kept or nothing is sent ------------------------------
+
+
+def committing(commit_height_m: float) -> DecisionPolicy:
+    cfg = config()
+    cfg.perception.commit_height_m = commit_height_m
+    return policy(cfg, moved(Telemetry(), 0.0, 0.0, T))
+
+
+def test_below_the_commit_height_the_held_site_is_the_only_candidate_whatever_its_age():
+    """HEIGHT 12 m: with a commit height of 15 m, once a target went out, every later frame asks
+    perception for the held pixel only (commit), even long after hold_target_s; at 10 m nothing is
+    committed and the held target expires as before."""
+    for commit_height, want in ((15.0, True), (10.0, False)):
+        p = committing(commit_height)
+        perc = StandInPerception(decision())
+        p.decide(frame(t_ns=T), None, perc, T)
+        assert perc.calls[0]["commit"] is False  # nothing held yet: a site is chosen as usual
+        late = T + int(10 * PerceptionConfig().hold_target_s * 1e9)
+        moved(p.telemetry, 1.0, 0.0, late)
+        p.decide(frame(t_ns=late), None, perc, late)
+        assert perc.calls[1]["commit"] is want
+        assert (perc.calls[1]["held"] is not None) is want
+
+
+def test_a_committed_site_not_seen_safe_is_no_target_and_the_point_is_not_replaced():
+    p = committing(15.0)
+    perc = StandInPerception(decision())
+    p.decide(frame(t_ns=T), None, perc, T)
+    held = p._held
+    perc.decision = decision(landing_px=None)
+    t2 = T + 100_000_000
+    moved(p.telemetry, 0.0, 0.0, t2)
+    assert p.decide(frame(t_ns=t2), None, perc, t2) is None
+    assert p.no_target_reason == "the committed site is not seen safe (below the commit height)"
+    assert (p.announcer.state("site") or "").startswith("blocked:")  # said as what it is
+    perc.decision = decision(landing_px=(PIXEL[0] + 3, PIXEL[1]))  # the held pixel, re-rounded
+    t3 = t2 + 100_000_000
+    moved(p.telemetry, 0.0, 0.0, t3)
+    assert p.decide(frame(t_ns=t3), None, perc, t3) is not None
+    assert p._held == held  # the point chosen higher up stays, no drift by re-projection
+
+
+def test_commit_height_is_off_by_default_and_a_negative_one_is_a_config_error(tmp_path):
+    assert PerceptionConfig().commit_height_m == 0.0
+    p = policy(tel=moved(Telemetry(), 0.0, 0.0, T))
+    perc = StandInPerception(decision())
+    for t in (T, T + 100_000_000):
+        moved(p.telemetry, 0.0, 0.0, t)
+        p.decide(frame(t_ns=t), None, perc, t)
+    assert [c["commit"] for c in perc.calls] == [False, False]
+    bad = tmp_path / "c.toml"
+    bad.write_text("[perception]\ncommit_height_m = -1\n")
+    with pytest.raises(ConfigError, match="perception.commit_height_m: -1.0 must be >= 0"):
+        load_config(bad)
 
 
 # --- the E2 window is registered to the ground ---------------------------------------------------
