@@ -349,3 +349,24 @@ def test_training_normalization_is_the_runtimes_and_follows_the_augmentation():
         y = photometric_normalized(tf, x, level, cfg).numpy()
         assert abs(np.sort(y.ravel())[(y.size - 1) // 2] - 0.5) <= 1.5 / 255
         assert y.min() >= 0.0 and y.max() <= 1.0
+
+
+@pytest.mark.slow
+def test_a_normalized_training_converts_to_a_model_whose_metadata_turns_the_runtime_rule_on(tmp_path):
+    """`--normalize median-gamma` is recorded by training and carried by the conversion into the
+    metadata, so `payload` applies the same per-frame rule; the emulator stays BUILTIN_REF's."""
+    from tools.model import train
+
+    data = write_toy_dataset(tmp_path / "data", {"train": 4, "test": 2, "representative": 2}, 64, seed=7)
+    out = tmp_path / "t"
+    args = _train_args(data, out, epochs=1, extra=["--normalize", "median-gamma"])
+    args.runs = 1
+    assert train.main(args) == 0
+    record = json.loads((out / "best.train.json").read_text())
+    assert record["normalization"]["per_frame"] == "median-gamma"
+    assert "then normalized per frame: median-gamma" in record["training"]["augmentations"]
+    meta = load_metadata(_convert_64(out / "best.keras", data, tmp_path / "n.tflite"))
+    assert meta.input_normalization == "median-gamma"
+    assert meta.extra["checks"]["emulator_vs_builtin_ref"]["exact"] is True
+    plain = json.loads((tmp_path / "n.json").read_text())
+    assert plain["input_normalization"] == "median-gamma"
