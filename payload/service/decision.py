@@ -15,7 +15,9 @@ last frames stays where it lies on the ground instead of where it lay in the ima
 
 With `perception.commit_height_m` (opt-in), at or below that height (known, fresh) the site is
 committed: the held ground point is the only target, kept while its pixel is seen safe with the
-minimum clearance and whatever its age; when it is not, nothing is sent (the autopilot, below its
+minimum clearance and while the last target went out less than `COMMIT_MAX_AGE_S` ago (not the
+2 s of a held target: a pause in the last metres must not end the commitment, but a point from an
+earlier flight must not start one); when it is not seen safe, nothing is sent (the autopilot, below its
 own lowest tracking height, PLND_ALT_MIN / PLD_FAPPR_ALT, then lands where it is) instead of choosing
 a new site in a view a few metres wide. Set it at or below that autopilot height.
 
@@ -42,6 +44,7 @@ from payload.service.targeting import Target, intrinsics_for, nadir_pixel, solve
 log = logging.getLogger("payload.service")
 
 HEIGHT_MAX_AGE_NS = 1_000_000_000
+COMMIT_MAX_AGE_S = 30.0  # a committed point is kept while the last target went out at most this long ago
 MODE_MAX_AGE_NS = 3_000_000_000  # a HEARTBEAT (1 Hz) older than this says nothing about the mode now
 
 
@@ -100,7 +103,7 @@ class DecisionPolicy:
         if pose is not None and (register or anchor is not None):
             view = targeting.ground_homography(intr, pose, height)
         reach = None if anchor is None else Reach(view, anchor, pc.max_divert_m)
-        committed = committing and self._held is not None and pose is not None
+        committed = committing and pose is not None and self._held_age_ok(frame.t_ns, COMMIT_MAX_AGE_S)
         decision = perception.decide(
             result,
             frame.t_ns / 1e9,
@@ -108,7 +111,7 @@ class DecisionPolicy:
             min_clear,
             ample_clearance_px=ample,
             reference_px=nadir_pixel(intr, self.cfg.camera, self.telemetry, frame.t_ns, self.cfg.limits),
-            held_px=self._held_pixel(intr, frame.t_ns, pose, any_age=committed),
+            held_px=self._held_pixel(intr, frame.t_ns, pose, committed),
             ground_view=view if register else None,
             reach=reach,
             frame=frame.image,
@@ -146,7 +149,9 @@ class DecisionPolicy:
             no_pixel = decision.landing_px is None and not decision.gate_reason and not committed
             self._no_target(reason, no_pixel)
             return None
-        if not committed:  # a committed point stays the one chosen higher up (no drift by re-projection)
+        if committed:  # the point stays the one chosen higher up (no drift by re-projection)
+            self._held_ns = frame.t_ns
+        else:
             self._hold(decision.landing_px, intr, frame.t_ns, height, pose)
         self.no_target_reason = ""
         self.announcer.update("site", "ok", mm.SEVERITY["info"], "landing site found")
@@ -170,17 +175,18 @@ class DecisionPolicy:
                 )
         return self._anchor
 
+    def _held_age_ok(self, t_ns: int, max_age_s: float) -> bool:
+        """A ground point is held and the last target went out at most `max_age_s` before `t_ns`."""
+        return self._held is not None and max_age_s > 0 and 0 <= t_ns - self._held_ns <= max_age_s * 1e9
+
     def _held_pixel(
-        self, intr: Any, t_ns: int, pose: Any, any_age: bool = False
+        self, intr: Any, t_ns: int, pose: Any, committed: bool = False
     ) -> tuple[float, float] | None:
         """Where the held ground point lies in the frame captured at `t_ns` from `pose` (None: none
-        held, too old unless `any_age` (committed), or the pose then is unknown)."""
-        if self._held is None or pose is None:
+        held, older than `hold_target_s` (`COMMIT_MAX_AGE_S` when committed), or no pose)."""
+        max_age_s = COMMIT_MAX_AGE_S if committed else self.cfg.perception.hold_target_s
+        if pose is None or not self._held_age_ok(t_ns, max_age_s):
             return None
-        if not any_age:
-            max_age_ns = self.cfg.perception.hold_target_s * 1e9
-            if max_age_ns <= 0 or not 0 <= t_ns - self._held_ns <= max_age_ns:  # off, or too old
-                return None
         return targeting.pixel_of_ground_point(self._held, intr, pose)
 
     def _hold(

@@ -429,7 +429,7 @@ def committing(commit_height_m: float) -> DecisionPolicy:
     return policy(cfg, moved(Telemetry(), 0.0, 0.0, T))
 
 
-def test_below_the_commit_height_the_held_site_is_the_only_candidate_whatever_its_age():
+def test_below_the_commit_height_the_held_site_is_the_only_candidate_long_after_hold_target_s():
     """HEIGHT 12 m: with a commit height of 15 m, once a target went out, every later frame asks
     perception for the held pixel only (commit), even long after hold_target_s; at 10 m nothing is
     committed and the held target expires as before."""
@@ -443,6 +443,20 @@ def test_below_the_commit_height_the_held_site_is_the_only_candidate_whatever_it
         p.decide(frame(t_ns=late), None, perc, late)
         assert perc.calls[1]["commit"] is want
         assert (perc.calls[1]["held"] is not None) is want
+
+
+def test_a_point_from_an_earlier_flight_is_not_committed_to():
+    """The last target went out more than COMMIT_MAX_AGE_S ago (an earlier landing, or a long search):
+    nothing is committed, the usual choice runs, with no held pixel."""
+    from payload.service.decision import COMMIT_MAX_AGE_S
+
+    p = committing(15.0)
+    perc = StandInPerception(decision())
+    p.decide(frame(t_ns=T), None, perc, T)
+    later = T + int((COMMIT_MAX_AGE_S + 1) * 1e9)
+    moved(p.telemetry, 0.0, 0.0, later)
+    p.decide(frame(t_ns=later), None, perc, later)
+    assert perc.calls[1]["commit"] is False and perc.calls[1]["held"] is None
 
 
 def test_a_committed_site_not_seen_safe_is_no_target_and_the_point_is_not_replaced():
@@ -473,7 +487,7 @@ def test_commit_height_is_off_by_default_and_a_negative_one_is_a_config_error(tm
     assert [c["commit"] for c in perc.calls] == [False, False]
     bad = tmp_path / "c.toml"
     bad.write_text("[perception]\ncommit_height_m = -1\n")
-    with pytest.raises(ConfigError, match="perception.commit_height_m: -1.0 must be >= 0"):
+    with pytest.raises(ConfigError, match=r"perception\.commit_height_m: -1(\.0)? must be >= 0"):
         load_config(bad)
 
 
