@@ -29,7 +29,10 @@ when no pixel has the minimum clearance (nothing safe is never a target).
 Committed (`commit`, the service's commit height): the held pixel or nothing. Low over the ground a
 view is a few metres wide and re-choosing in it walks the vehicle after a site that moves with
 each view (docs/sim.md, round 17: a 15 m walk at 3 m); the site chosen higher up, with a wider view,
-is kept while it is still seen safe with the minimum clearance, and nothing else is offered.
+is kept while it is still seen safe with the minimum clearance, and nothing else is offered. Just
+above the commit height the service passes a `hold_share` of 1: the held pixel is kept only with the
+full ample clearance, so the site it commits to had all of it in the last wider views (docs/sim.md,
+round 19: a point held on half the room, then committed, touched down in a bush's margin).
 
 An `allowed` mask (the service's divert limit) bounds where the pixel may lie; the clearance is
 still measured against the unsafe ground and the frame's outside only. The limit's edge is no
@@ -145,11 +148,14 @@ def choose_landing_pixel(
     held: tuple[float, float] | None = None,
     allowed: np.ndarray | None = None,
     commit: bool = False,
+    hold_share: float = HOLD_SHARE,
 ) -> LandingChoice | None:
     """The landing pixel of a boolean safe mask (see module doc), or None. Lengths in mask pixels;
     `allowed` (boolean, the mask's shape): where the pixel may lie (None: anywhere). `commit`: the
     `held` pixel is the only candidate, kept while it has the minimum clearance, else None (low over
-    the ground the service does not choose a new site: see `perception.commit_height_m`)."""
+    the ground the service does not choose a new site: see `perception.commit_height_m`).
+    `hold_share`: the share of the ample clearance the `held` pixel needs to be kept (the service
+    asks for all of it just above its commit height, so that it commits only to a roomy site)."""
     if not safe.any():
         return None
     dist = _within(clearance_map(safe), allowed)
@@ -162,7 +168,8 @@ def choose_landing_pixel(
     h, w = safe.shape
     if ample > 0:
         ample = min(ample, AMPLE_VIEW_SHARE * min(h, w) / 2.0)  # what the view can hold
-        choice = _nearest_ample(safe, dist, max(ample, min_clearance), reference, held, min_clearance)
+        need = max(ample, min_clearance)
+        choice = _nearest_ample(safe, dist, need, reference, held, min_clearance, hold_share)
         if choice is not None:
             return choice
     if previous is not None:
@@ -197,13 +204,14 @@ def _nearest_ample(
     reference: tuple[float, float] | None,
     held: tuple[float, float] | None = None,
     min_clearance: float = 0.0,
+    hold_share: float = HOLD_SHARE,
 ) -> LandingChoice | None:
     """The reference pixel (default: the centre) when its exact clearance is >= `ample`, else the
-    `held` pixel when it has `HOLD_SHARE` of that (and the minimum), else the nearest pixel with
+    `held` pixel when it has `hold_share` of that (and the minimum), else the nearest pixel with
     `AMPLE_MARGIN` * `ample`, else the nearest with `ample`; None when none has it."""
     h, w = safe.shape
     rx, ry = reference if reference is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
-    for pixel, need in (((rx, ry), ample), (held, max(min_clearance, HOLD_SHARE * ample))):
+    for pixel, need in (((rx, ry), ample), (held, max(min_clearance, hold_share * ample))):
         kept = _exact_at(safe, dist, pixel) if pixel is not None else None
         if kept is not None and kept.clearance >= need:
             return kept

@@ -260,6 +260,7 @@ class Perception:
         preprocess_ms: float | None = None,
         frame: np.ndarray | None = None,
         commit: bool = False,
+        hold_share: float = landing.HOLD_SHARE,
     ) -> FrameDecision:
         """Everything after inference for one frame (see the module doc). Advances the temporal state.
 
@@ -273,7 +274,8 @@ class Perception:
         `reach`: the divert limit (the service's, in a landing mode): only ground within its radius
         of its anchor may be chosen (its clearance still measured against the unsafe ground only:
         the limit's edge is no hazard); with no view of the ground in it, no pixel may be chosen.
-        `commit`: the `held_px` pixel or nothing (`landing.choose_landing_pixel`'s commit)."""
+        `commit`: the `held_px` pixel or nothing (`landing.choose_landing_pixel`'s commit);
+        `hold_share`: the share of the ample clearance `held_px` needs to be kept."""
         timings: dict[str, float] = {
             "preprocess": self.last_preprocess_ms if preprocess_ms is None else preprocess_ms
         }
@@ -310,6 +312,7 @@ class Perception:
             held,
             allowed=None if reach is None else _reachable(reach, geo, unsafe.shape),
             commit=commit,
+            hold_share=hold_share,
         )
         landing_px = clearance = None
         if choice is not None:

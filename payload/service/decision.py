@@ -19,7 +19,9 @@ minimum clearance and while the last target went out less than `COMMIT_MAX_AGE_S
 2 s of a held target: a pause in the last metres must not end the commitment, but a point from an
 earlier flight must not start one); when it is not seen safe, nothing is sent (the autopilot, below its
 own lowest tracking height, PLND_ALT_MIN / PLD_FAPPR_ALT, then lands where it is) instead of choosing
-a new site in a view a few metres wide. Set it at or below that autopilot height.
+a new site in a view a few metres wide. Set it at or below that autopilot height. Above it, up to
+`COMMIT_BAND` times it, the held point is kept only while it has the full ample clearance (not half):
+the site committed to is one that had all the room in the last, wider, views.
 
 With `perception.max_divert_m` (opt-in), a landing stays near where it began: from the first frame
 after the autopilot's HEARTBEAT says it is landing (ArduCopter LAND, PX4 AUTO.LAND / AUTO.PRECLAND),
@@ -37,6 +39,7 @@ from payload.config import Config
 from payload.mavlink import messages as mm
 from payload.mavlink.announce import Announcer
 from payload.mavlink.telemetry import Telemetry
+from payload.perception import landing
 from payload.perception.pipeline import Reach
 from payload.service import targeting
 from payload.service.targeting import Target, intrinsics_for, nadir_pixel, solve_target
@@ -45,6 +48,7 @@ log = logging.getLogger("payload.service")
 
 HEIGHT_MAX_AGE_NS = 1_000_000_000
 COMMIT_MAX_AGE_S = 30.0  # a committed point is kept while the last target went out at most this long ago
+COMMIT_BAND = 2.0  # up to this times the commit height, a held point needs the full ample clearance
 MODE_MAX_AGE_NS = 3_000_000_000  # a HEARTBEAT (1 Hz) older than this says nothing about the mode now
 
 
@@ -97,6 +101,7 @@ class DecisionPolicy:
         register = pc.e2 and pc.e2_register
         pose = None  # the camera's pose at the exposure, for the held target, E2 and the divert limit
         committing = pc.commit_height_m > 0 and height is not None and height <= pc.commit_height_m
+        nearing = pc.commit_height_m > 0 and height is not None and height <= COMMIT_BAND * pc.commit_height_m
         if pc.hold_target_s > 0 or register or anchor is not None or committing:
             pose = targeting.camera_pose(self.cfg.camera, self.telemetry, frame.t_ns, self.cfg.limits)
         view = None
@@ -116,6 +121,7 @@ class DecisionPolicy:
             reach=reach,
             frame=frame.image,
             commit=committed,
+            hold_share=1.0 if nearing and not committing else landing.HOLD_SHARE,
         )
         self.square_safe = bool(decision.square_safe)
         self.gate_reason = decision.gate_reason

@@ -502,6 +502,19 @@ def test_a_held_pixel_is_kept_with_half_the_ample_room_but_never_under_the_minim
     assert strict.clearance >= 6.0  # minimum 4 > room 3: not held
 
 
+def test_with_a_hold_share_of_one_a_held_pixel_needs_all_the_ample_room():
+    """Just above the commit height the service asks for the full ample room: the held pixel with
+    half of it (x 32, room 3) gives way to the usual choice, one with all of it (x 40, room 11) stays."""
+    safe = np.ones((41, 81), bool)
+    safe[:, :30] = False  # a pixel at x has room x - 29
+    ref = (33.0, 20.0)
+    usual = choose_landing_pixel(safe, 2.0, ample=6.0, reference=ref)
+    half = choose_landing_pixel(safe, 2.0, ample=6.0, reference=ref, held=(32.0, 20.0), hold_share=1.0)
+    assert half == usual and half.clearance >= 6.0
+    full = choose_landing_pixel(safe, 2.0, ample=6.0, reference=ref, held=(40.0, 20.0), hold_share=1.0)
+    assert (full.x, full.clearance) == (40, 11.0)
+
+
 def test_the_vehicle_over_ample_ground_stays_there_rather_than_fly_on_to_a_held_target():
     safe = np.ones((41, 81), bool)
     safe[:, :30] = False

@@ -56,6 +56,7 @@ class StandInPerception:
         reach=None,
         frame=None,
         commit=False,
+        hold_share=None,
     ):
         self.calls.append(
             dict(
@@ -70,6 +71,7 @@ class StandInPerception:
                 reach=reach,
                 frame=frame,
                 commit=commit,
+                hold_share=hold_share,
             )
         )
         return self.decision
@@ -443,6 +445,30 @@ def test_below_the_commit_height_the_held_site_is_the_only_candidate_long_after_
         p.decide(frame(t_ns=late), None, perc, late)
         assert perc.calls[1]["commit"] is want
         assert (perc.calls[1]["held"] is not None) is want
+
+
+def test_just_above_the_commit_height_a_held_site_needs_the_full_ample_clearance():
+    """HEIGHT 12 m: up to COMMIT_BAND times the commit height (10 m: up to 20 m) the held pixel is
+    kept only with all of the ample room (hold_share 1); higher up (a commit height of 5 m), or with
+    no commit height, with HOLD_SHARE of it; below the commit height it is committed to."""
+    from payload.perception.landing import HOLD_SHARE
+    from payload.service.decision import COMMIT_BAND
+
+    assert 10.0 < HEIGHT <= COMMIT_BAND * 10.0 and HEIGHT > COMMIT_BAND * 5.0
+    for commit_height, share, commit in (
+        (10.0, 1.0, False),
+        (5.0, HOLD_SHARE, False),
+        (0.0, HOLD_SHARE, False),
+        (15.0, HOLD_SHARE, True),
+    ):
+        p = committing(commit_height)
+        perc = StandInPerception(decision())
+        p.decide(frame(t_ns=T), None, perc, T)
+        t2 = T + 100_000_000
+        moved(p.telemetry, 0.5, 0.0, t2)
+        p.decide(frame(t_ns=t2), None, perc, t2)
+        assert perc.calls[1]["held"] is not None
+        assert (perc.calls[1]["hold_share"], perc.calls[1]["commit"]) == (share, commit), commit_height
 
 
 def test_a_point_from_an_earlier_flight_is_not_committed_to():
