@@ -168,7 +168,7 @@ def choose_landing_pixel(
     h, w = safe.shape
     if ample > 0:
         ample = min(ample, AMPLE_VIEW_SHARE * min(h, w) / 2.0)  # what the view can hold
-        need = max(ample, min_clearance)
+        need = max(ample, min_clearance)  # the ample clearance, never below the minimum
         choice = _nearest_ample(safe, dist, need, reference, held, min_clearance, hold_share)
         if choice is not None:
             return choice

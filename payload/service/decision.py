@@ -100,8 +100,9 @@ class DecisionPolicy:
         anchor = self._landing_anchor(now_ns)
         register = pc.e2 and pc.e2_register
         pose = None  # the camera's pose at the exposure, for the held target, E2 and the divert limit
-        committing = pc.commit_height_m > 0 and height is not None and height <= pc.commit_height_m
-        nearing = pc.commit_height_m > 0 and height is not None and height <= COMMIT_BAND * pc.commit_height_m
+        ch = pc.commit_height_m if height is not None else 0.0  # 0: no commit height, or no height
+        committing = ch > 0 and height <= ch
+        nearing = ch > 0 and ch < height <= COMMIT_BAND * ch  # just above it: commit only to a roomy site
         if pc.hold_target_s > 0 or register or anchor is not None or committing:
             pose = targeting.camera_pose(self.cfg.camera, self.telemetry, frame.t_ns, self.cfg.limits)
         view = None
@@ -121,7 +122,7 @@ class DecisionPolicy:
             reach=reach,
             frame=frame.image,
             commit=committed,
-            hold_share=1.0 if nearing and not committing else landing.HOLD_SHARE,
+            hold_share=1.0 if nearing else landing.HOLD_SHARE,
         )
         self.square_safe = bool(decision.square_safe)
         self.gate_reason = decision.gate_reason
