@@ -19,7 +19,8 @@ log = logging.getLogger(__name__)
 
 
 CHANNELS = (1, 3)  # input channels a model may have: grey or RGB
-NORMALIZATIONS = ("none", "median-gamma")  # per-frame input normalizations (perception.preprocess)
+# per-frame input normalizations (perception.preprocess)
+NORMALIZATIONS = ("none", "median-gamma", "median-gamma-half")
 
 
 @dataclass(frozen=True)
@@ -29,7 +30,8 @@ class ModelMetadata:
     normalization: the float the network was trained on is `pixel * input_scale + input_offset`
     for an 8-bit pixel (0..255) of each input channel. channels: 1 (grey) or 3 (RGB, in that order).
     input_normalization: a per-frame brightness normalization applied to the model-size image
-    before that mapping ("none", or "median-gamma": `perception.preprocess.normalize_image`).
+    before that mapping ("none", "median-gamma" or its half-strength form "median-gamma-half":
+    `perception.preprocess.normalize_image`).
     classes: names in output-channel order; a 1-channel
     logistic head has one name, the class its output is the probability of.
     """

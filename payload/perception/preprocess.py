@@ -22,7 +22,10 @@ raises the model-size image to the power G per frame, chosen so that its median 
 mid-grey (`median_gamma`), as the model was trained (`tools.model train --normalize`). A camera's
 exposure or gamma then moves the model's input little: a global gamma of the frame is undone
 exactly (up to rounding), so what is left to the network is the ground's texture and its
-brightness relative to the rest of the view, not its absolute brightness.
+brightness relative to the rest of the view, not its absolute brightness. "median-gamma-half" uses
+the square root of that exponent: half of the view's log-brightness offset from mid-grey is removed,
+so a camera's gamma g reaches the network as about g ** 0.5 and the absolute brightness, which helps
+tell water and dark roofs from ground, is kept at half strength.
 
 Quantization: the network was trained on `pixel * input_scale + input_offset` (model metadata);
 the input tensor stores `real / scale + zero_point` (its TensorSpec). Both are folded into one
@@ -194,6 +197,7 @@ def check_input_spec(spec: TensorSpec, channels: int = 1) -> tuple[int, int]:
 
 NORMALIZE_TARGET = 0.5  # median-gamma: the median pixel is mapped to this fraction of full scale
 NORMALIZE_GAMMA_RANGE = (0.25, 4.0)  # G is clamped: a near-black or near-white view is not stretched
+NORMALIZE_STRENGTH = {"median-gamma": 1.0, "median-gamma-half": 0.5}  # the exponent used is G ** strength
 
 
 def median_level(image: np.ndarray) -> int:
@@ -202,15 +206,18 @@ def median_level(image: np.ndarray) -> int:
     return int(np.searchsorted(np.cumsum(counts), (image.size + 1) // 2))
 
 
-def median_gamma(median: float) -> float:
-    """The exponent G with (median / 255) ** G == NORMALIZE_TARGET, clamped to NORMALIZE_GAMMA_RANGE."""
+def median_gamma(median: float, strength: float = 1.0) -> float:
+    """The exponent G with (median / 255) ** G == NORMALIZE_TARGET, clamped to NORMALIZE_GAMMA_RANGE,
+    raised to `strength` (1: the full normalization, 0.5: half of it in log-brightness)."""
     lo, hi = NORMALIZE_GAMMA_RANGE
     m = float(median) / 255.0
     if m <= 0.0:
-        return lo
-    if m >= 1.0:
-        return hi
-    return float(np.clip(np.log(NORMALIZE_TARGET) / np.log(m), lo, hi))
+        g = lo
+    elif m >= 1.0:
+        g = hi
+    else:
+        g = float(np.clip(np.log(NORMALIZE_TARGET) / np.log(m), lo, hi))
+    return g if strength == 1.0 else float(g**strength)
 
 
 def gamma_table(gamma: float) -> np.ndarray:
@@ -224,9 +231,9 @@ def normalize_image(image: np.ndarray, kind: str) -> np.ndarray:
     `input_normalization`); "none" returns it unchanged."""
     if kind == "none":
         return image
-    if kind != "median-gamma":
+    if kind not in NORMALIZE_STRENGTH:
         raise ModelError(f"input_normalization {kind!r}: expected one of {', '.join(NORMALIZATIONS)}")
-    return cv2.LUT(image, gamma_table(median_gamma(median_level(image))))
+    return cv2.LUT(image, gamma_table(median_gamma(median_level(image), NORMALIZE_STRENGTH[kind])))
 
 
 def input_lut(meta: ModelMetadata, spec: TensorSpec) -> np.ndarray:

@@ -69,6 +69,26 @@ def test_a_global_gamma_of_the_frame_is_undone(gamma):
     assert np.abs(img.astype(int) - exposed.astype(int)).mean() > 5
 
 
+@given(st.integers(1, 254))
+def test_the_half_strength_exponent_is_the_square_root_of_the_full_one(median):
+    assert pp.median_gamma(median, 0.5) == pytest.approx(pp.median_gamma(median) ** 0.5, rel=1e-12)
+
+
+@pytest.mark.parametrize("gamma", [0.6, 0.8, 1.25, 1.6])
+def test_half_strength_leaves_a_global_gamma_at_its_square_root(gamma):
+    """Half strength keeps half of the brightness in log terms: the frame exposed with gamma g
+    normalizes to the unexposed frame's normalized image raised to g ** 0.5 (up to rounding)."""
+    img = textured(3, 110)
+    exposed = cv2.LUT(img, pp.gamma_table(gamma))
+    a = pp.normalize_image(img, "median-gamma-half")
+    b = pp.normalize_image(exposed, "median-gamma-half")
+    expected = cv2.LUT(a, pp.gamma_table(gamma**0.5))
+    assert np.abs(b.astype(int) - expected.astype(int)).max() <= 3
+    full = pp.normalize_image(img, "median-gamma")
+    assert abs(pp.median_level(a) - 128) < abs(pp.median_level(img) - 128)  # moved toward mid-grey ...
+    assert abs(pp.median_level(full) - 128) <= 1 < abs(pp.median_level(a) - 128)  # ... but not all the way
+
+
 def test_none_leaves_the_image_alone_and_an_unknown_kind_is_a_model_error():
     img = textured(0, 90)
     assert pp.normalize_image(img, "none") is img
@@ -91,6 +111,8 @@ def test_metadata_reads_the_normalization_and_refuses_an_unknown_one(tmp_path):
     side = tmp_path / "m.json"
     side.write_text(json.dumps({"input_normalization": "median-gamma"}))
     assert load_metadata(model).input_normalization == "median-gamma"
+    side.write_text(json.dumps({"input_normalization": "median-gamma-half"}))
+    assert load_metadata(model).input_normalization == "median-gamma-half"
     side.write_text(json.dumps({}))
     assert load_metadata(model).input_normalization == "none"  # every model before round 21
     side.write_text(json.dumps({"input_normalization": "equalize"}))

@@ -343,7 +343,10 @@ def test_training_normalization_is_the_runtimes_and_follows_the_augmentation():
     ref = pp.normalize_image(img, "median-gamma").astype(int)
     diff = np.abs(np.round(out[..., 0] * 255).astype(int) - ref)
     assert diff.max() <= 1 and (diff > 0).mean() < 0.05
-    cfg = TrainConfig(brightness=0.1, gamma=(0.7, 1.4))  # mild: no view clipped to black or white
+    half = normalize_median_gamma(tf, x, level, pp.NORMALIZE_TARGET, pp.NORMALIZE_GAMMA_RANGE, 0.5).numpy()
+    diff = np.abs(np.round(half[..., 0] * 255).astype(int) - pp.normalize_image(img, "median-gamma-half"))
+    assert diff.max() <= 1 and (diff > 0).mean() < 0.05
+    cfg = TrainConfig(brightness=0.1, gamma=(0.7, 1.4), normalize="median-gamma")  # mild: none clipped
     for seed in range(10):
         tf.random.set_seed(seed)
         y = photometric_normalized(tf, x, level, cfg).numpy()

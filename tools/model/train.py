@@ -72,7 +72,7 @@ def photometric(tf: Any, x: Any, cfg: TrainConfig) -> Any:
 
 
 def photometric_normalized(tf: Any, x: Any, level: Any, cfg: TrainConfig) -> Any:
-    """`photometric` followed by the runtime's per-frame normalization (`--normalize median-gamma`).
+    """`photometric` followed by the runtime's per-frame normalization `cfg.normalize` (`--normalize`).
 
     `level` is the median of the whole image the crop was cut from (in [0, 1]), as the runtime
     measures it on the whole model input. Every augmentation step is a monotone pixel map, and a
@@ -81,8 +81,6 @@ def photometric_normalized(tf: Any, x: Any, level: Any, cfg: TrainConfig) -> Any
     runtime would choose for that view (`payload.perception.preprocess.median_gamma`) and rounded
     to 8 bits, as the runtime's table does.
     """
-    from payload.perception.preprocess import NORMALIZE_GAMMA_RANGE, NORMALIZE_TARGET
-
     if cfg.gamma is not None:
         lo, hi = (float(v) for v in cfg.gamma)
         g = tf.exp(tf.random.uniform([], tf.math.log(lo), tf.math.log(hi)))
@@ -94,15 +92,20 @@ def photometric_normalized(tf: Any, x: Any, level: Any, cfg: TrainConfig) -> Any
     mean = tf.reduce_mean(x)
     x, level = (x - mean) * factor + mean, (level - mean) * factor + mean
     x, level = tf.clip_by_value(x, 0.0, 1.0), tf.clip_by_value(level, 0.0, 1.0)
-    return normalize_median_gamma(tf, x, level, NORMALIZE_TARGET, NORMALIZE_GAMMA_RANGE)
+    return normalize_median_gamma(tf, x, level, *_normalize_rule(cfg.normalize))
 
 
-def normalize_median_gamma(tf: Any, x: Any, level: Any, target: float, bounds: tuple[float, float]) -> Any:
-    """x ** G rounded to 8 bits, G = log(target) / log(level) clamped to `bounds` (the runtime's rule)."""
+def normalize_median_gamma(
+    tf: Any, x: Any, level: Any, target: float, bounds: tuple[float, float], strength: float = 1.0
+) -> Any:
+    """x ** G rounded to 8 bits, G = log(target) / log(level) clamped to `bounds`, then raised to
+    `strength` (the runtime's rule, `preprocess.median_gamma`)."""
     lo, hi = bounds
     safe = tf.clip_by_value(level, 1e-6, 1.0 - 1e-6)
     g = tf.math.log(tf.constant(target, tf.float32)) / tf.math.log(safe)
     g = tf.where(level <= 0.0, lo, tf.where(level >= 1.0, hi, tf.clip_by_value(g, lo, hi)))
+    if strength != 1.0:
+        g = tf.pow(g, strength)
     return tf.round(255.0 * tf.pow(tf.clip_by_value(x, 0.0, 1.0), g)) / 255.0
 
 
@@ -183,7 +186,7 @@ def make_datasets(
     def split_xy(both: Any, level: Any) -> tuple[Any, ...]:
         x, *rest = to_xy(both[..., :c], both[..., c:])
         if normalized:  # as the runtime: the whole image's median, no augmentation
-            x = normalize_median_gamma(tf, x, level, *_normalize_rule())
+            x = normalize_median_gamma(tf, x, level, *_normalize_rule(cfg.normalize))
         return (x, *rest)
 
     def paths(chosen: list[ds.Sample]) -> Any:
@@ -218,10 +221,11 @@ def make_datasets(
     return train_ds, test_ds, summary
 
 
-def _normalize_rule() -> tuple[float, tuple[float, float]]:
-    from payload.perception.preprocess import NORMALIZE_GAMMA_RANGE, NORMALIZE_TARGET
+def _normalize_rule(kind: str) -> tuple[float, tuple[float, float], float]:
+    """(target, gamma bounds, strength) of a per-frame normalization, as the runtime applies it."""
+    from payload.perception.preprocess import NORMALIZE_GAMMA_RANGE, NORMALIZE_STRENGTH, NORMALIZE_TARGET
 
-    return NORMALIZE_TARGET, NORMALIZE_GAMMA_RANGE
+    return NORMALIZE_TARGET, NORMALIZE_GAMMA_RANGE, NORMALIZE_STRENGTH[kind]
 
 
 def _safe_fraction(chosen: list[ds.Sample]) -> float:
