@@ -51,8 +51,8 @@ class PerceptionConfig:
     ample_clearance_px: float = 128.0  # clearance that is enough: the nearest pixel with it wins (0: off)
     ample_clearance_m: float = 3.0  # > 0: the same in metres, used whenever the height is known
     hold_target_s: float = 2.0  # keep a sent target's ground point while roomy, this long (0: off)
-    max_divert_m: float = 0.0  # > 0: in a landing mode, no target farther than this from where it began
-    commit_height_m: float = 0.0  # > 0: at or below this height, keep the held site or send nothing
+    max_divert_m: float = 20.0  # in a landing mode, no target farther than this from where it began (0: off)
+    commit_height_m: float = 4.0  # at or below this height keep the held site or send nothing (0: off)
 
 
 @dataclass

@@ -13,20 +13,22 @@ With `perception.e2_register` (opt-in), the same pose and height give each frame
 ground (`targeting.ground_homography`), which registers the E2 window: an unsafe spot seen in the
 last frames stays where it lies on the ground instead of where it lay in the image.
 
-With `perception.commit_height_m` (opt-in), at or below that height (known, fresh) the site is
-committed: the held ground point is the only target, kept while its pixel is seen safe with the
-minimum clearance and while the last target went out less than `COMMIT_MAX_AGE_S` ago (not the
-2 s of a held target: a pause in the last metres must not end the commitment, but a point from an
-earlier flight must not start one); when it is not seen safe, nothing is sent (the autopilot, below its
-own lowest tracking height, PLND_ALT_MIN / PLD_FAPPR_ALT, then lands where it is) instead of choosing
-a new site in a view a few metres wide. Set it at or below that autopilot height. Above it, up to
-`COMMIT_BAND` times it, the held point is kept only while it has the full ample clearance (not half):
-the site committed to is one that had all the room in the last, wider, views.
+With `perception.commit_height_m` (default 4 m; 0 turns it off), at or below that height (known,
+fresh) the site is committed: the held ground point is the only target, kept while its pixel is
+seen safe with the minimum clearance and while the last target went out less than
+`COMMIT_MAX_AGE_S` ago (not the 2 s of a held target: a pause in the last metres must not end the
+commitment, but a point from an earlier flight must not start one); when it is not seen safe,
+nothing is sent (the autopilot, below its own lowest tracking height, PLND_ALT_MIN / PLD_FAPPR_ALT,
+then lands where it is) instead of choosing a new site in a view a few metres wide. Set it at or
+below that autopilot height. Above it, up to `COMMIT_BAND` times it, the held point is kept only
+while it has the full ample clearance (not half): the site committed to is one that had all the
+room in the last, wider, views.
 
-With `perception.max_divert_m` (opt-in), a landing stays near where it began: from the first frame
-after the autopilot's HEARTBEAT says it is landing (ArduCopter LAND, PX4 AUTO.LAND / AUTO.PRECLAND),
-only ground within that radius of the vehicle's position then may be chosen; without a view of the
-ground, no target. The anchor is dropped when the vehicle leaves the landing mode.
+With `perception.max_divert_m` (default 20 m; 0 turns it off), a landing stays near where it
+began: from the first frame after the autopilot's HEARTBEAT says it is landing (ArduCopter LAND,
+PX4 AUTO.LAND / AUTO.PRECLAND), only ground within that radius of the vehicle's position then may
+be chosen; without a view of the ground, no target. The anchor is dropped when the vehicle leaves
+the landing mode.
 """
 
 from __future__ import annotations

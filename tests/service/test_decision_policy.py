@@ -503,14 +503,16 @@ def test_a_committed_site_not_seen_safe_is_no_target_and_the_point_is_not_replac
     assert p._held == held  # the point chosen higher up stays, no drift by re-projection
 
 
-def test_commit_height_is_off_by_default_and_a_negative_one_is_a_config_error(tmp_path):
-    assert PerceptionConfig().commit_height_m == 0.0
-    p = policy(tel=moved(Telemetry(), 0.0, 0.0, T))
-    perc = StandInPerception(decision())
-    for t in (T, T + 100_000_000):
-        moved(p.telemetry, 0.0, 0.0, t)
-        p.decide(frame(t_ns=t), None, perc, t)
-    assert [c["commit"] for c in perc.calls] == [False, False]
+def test_commit_height_is_4_m_by_default_0_turns_it_off_and_a_negative_one_is_a_config_error(tmp_path):
+    """4 m: the lowest tracking height the README asks the autopilot for (PLND_ALT_MIN, PLD_FAPPR_ALT)."""
+    assert PerceptionConfig().commit_height_m == 4.0
+    for commit_height, want in ((15.0, [False, True]), (0.0, [False, False])):
+        p = committing(commit_height)
+        perc = StandInPerception(decision())
+        for t in (T, T + 100_000_000):
+            moved(p.telemetry, 0.0, 0.0, t)
+            p.decide(frame(t_ns=t), None, perc, t)
+        assert [c["commit"] for c in perc.calls] == want
     bad = tmp_path / "c.toml"
     bad.write_text("[perception]\ncommit_height_m = -1\n")
     with pytest.raises(ConfigError, match=r"perception\.commit_height_m: -1(\.0)? must be >= 0"):

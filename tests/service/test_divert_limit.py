@@ -242,8 +242,8 @@ def test_the_limit_is_anchored_where_the_vehicle_was_when_the_landing_began():
 def test_no_limit_when_off_and_no_target_while_the_limit_has_no_view_of_the_ground():
     tel = _tel_at(Telemetry(), 0.0, 0.0, T)
     perc = StandInPerception(decision())
-    assert _policy(tel, 0.0).decide(_frame(T), None, perc, T) is not None  # off by default
-    assert perc.calls[0]["reach"] is None and PerceptionConfig().max_divert_m == 0.0
+    assert _policy(tel, 0.0).decide(_frame(T), None, perc, T) is not None  # 0: off
+    assert perc.calls[0]["reach"] is None and PerceptionConfig().max_divert_m == 20.0  # the default
     blind = Telemetry()  # landing, a position, no height: no view
     blind.update(mav.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), T)
     blind.update(mav.MAVLink_local_position_ned_message(0, 0.0, 0.0, -HEIGHT, 0.0, 0.0, 0.0), T)
