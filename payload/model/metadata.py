@@ -19,8 +19,9 @@ log = logging.getLogger(__name__)
 
 
 CHANNELS = (1, 3)  # input channels a model may have: grey or RGB
-# per-frame input normalizations (perception.preprocess)
-NORMALIZATIONS = ("none", "median-gamma", "median-gamma-half")
+# per-frame input normalizations (perception.preprocess), each with the power its exponent is raised to
+NORMALIZE_STRENGTH = {"median-gamma": 1.0, "median-gamma-half": 0.5}
+NORMALIZATIONS = ("none", *NORMALIZE_STRENGTH)
 
 
 @dataclass(frozen=True)

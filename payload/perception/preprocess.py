@@ -41,7 +41,7 @@ import numpy as np
 
 from payload.errors import InputError, ModelError
 from payload.model.backend import TensorSpec
-from payload.model.metadata import CHANNELS, NORMALIZATIONS, ModelMetadata
+from payload.model.metadata import CHANNELS, NORMALIZATIONS, NORMALIZE_STRENGTH, ModelMetadata
 
 
 @dataclass(frozen=True)
@@ -197,7 +197,6 @@ def check_input_spec(spec: TensorSpec, channels: int = 1) -> tuple[int, int]:
 
 NORMALIZE_TARGET = 0.5  # median-gamma: the median pixel is mapped to this fraction of full scale
 NORMALIZE_GAMMA_RANGE = (0.25, 4.0)  # G is clamped: a near-black or near-white view is not stretched
-NORMALIZE_STRENGTH = {"median-gamma": 1.0, "median-gamma-half": 0.5}  # the exponent used is G ** strength
 
 
 def median_level(image: np.ndarray) -> int:
@@ -217,7 +216,7 @@ def median_gamma(median: float, strength: float = 1.0) -> float:
         g = hi
     else:
         g = float(np.clip(np.log(NORMALIZE_TARGET) / np.log(m), lo, hi))
-    return g if strength == 1.0 else float(g**strength)
+    return float(g**strength)
 
 
 def gamma_table(gamma: float) -> np.ndarray:

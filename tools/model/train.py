@@ -223,7 +223,8 @@ def make_datasets(
 
 def _normalize_rule(kind: str) -> tuple[float, tuple[float, float], float]:
     """(target, gamma bounds, strength) of a per-frame normalization, as the runtime applies it."""
-    from payload.perception.preprocess import NORMALIZE_GAMMA_RANGE, NORMALIZE_STRENGTH, NORMALIZE_TARGET
+    from payload.model.metadata import NORMALIZE_STRENGTH
+    from payload.perception.preprocess import NORMALIZE_GAMMA_RANGE, NORMALIZE_TARGET
 
     return NORMALIZE_TARGET, NORMALIZE_GAMMA_RANGE, NORMALIZE_STRENGTH[kind]
 
